@@ -1,0 +1,307 @@
+"""The model description: typed, validated parameter objects and their TOML form.
+
+The defaults are exactly the benchmark model of MODEL.md (the paper's Table 1 with the
+values the paper leaves open). Every numeric field carries its unit and allowed range in
+its metadata; :func:`validate` walks them, so a wrong value is refused with a message
+that names the field, the value and the range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+INF = math.inf
+
+
+class ModelError(ValueError):
+    """A model description that cannot be used; the message names the field."""
+
+
+def _f(default: Any, unit: str, doc: str, low: float = 0.0, high: float = INF,
+       low_open: bool = False) -> Any:
+    """A dataclass field with unit, range and description for validation and docs."""
+    meta = {"unit": unit, "doc": doc, "low": low, "high": high, "low_open": low_open}
+    if isinstance(default, (list, tuple)):
+        return field(default_factory=lambda: tuple(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Platforms, joint points and motors of the 3-UPU (MODEL.md, Geometry)."""
+
+    lower_side: float = _f(0.2, "m", "side of the lower triangular plate", low_open=True)
+    upper_side: float = _f(0.1, "m", "side of the upper triangular plate", low_open=True)
+    lower_thickness: float = _f(0.02, "m", "thickness of the lower plate", low_open=True)
+    upper_thickness: float = _f(0.02, "m", "thickness of the upper plate", low_open=True)
+    branch_length: float = _f(
+        0.1, "m", "unstretched branch length |P_i - B_i|", low_open=True
+    )
+    motor_diameter: float = _f(0.02, "m", "diameter of the motor cylinder", low_open=True)
+    density: float = _f(7830.0, "kg/m^3", "density of plates and motors", low_open=True)
+    joint_angles_deg: tuple[float, ...] = _f(
+        (90.0, 210.0, 330.0), "deg",
+        "azimuth of each branch's joint points; one entry per branch",
+        low=-360.0, high=360.0,
+    )
+
+
+@dataclass(frozen=True)
+class Hinge:
+    """A spatial spring-damper hinge, values in its local frame (x_l, y_l, z_l)."""
+
+    k_translation: tuple[float, float, float] = _f(
+        (1e7, 1e7, 1e7), "N/m", "translational stiffness along x_l, y_l, z_l"
+    )
+    c_translation: tuple[float, float, float] = _f(
+        (100.0, 100.0, 100.0), "N*s/m", "translational damping along x_l, y_l, z_l"
+    )
+    k_rotation: tuple[float, float, float] = _f(
+        (10.0, 10.0, 1e5), "N*m/rad", "rotational stiffness about x_l, y_l, z_l"
+    )
+    c_rotation: tuple[float, float, float] = _f(
+        (0.01, 0.01, 1.0), "N*m*s/rad", "rotational damping about x_l, y_l, z_l"
+    )
+
+
+@dataclass(frozen=True)
+class Motor:
+    """The linear motor's spring-damper hinge at the branch middle M_i."""
+
+    k_axial: float = _f(9830.0, "N/m", "axial stiffness (the design parameter)")
+    c_axial: float = _f(100.0, "N*s/m", "axial damping (the design parameter)")
+    k_lateral: float = _f(1e7, "N/m", "stiffness along x_l and y_l")
+    c_lateral: float = _f(100.0, "N*s/m", "damping along x_l and y_l")
+    k_rotation: tuple[float, float, float] = _f(
+        (1e5, 1e5, 1e5), "N*m/rad", "rotational stiffness about x_l, y_l, z_l"
+    )
+    c_rotation: tuple[float, float, float] = _f(
+        (1.0, 1.0, 1.0), "N*m*s/rad", "rotational damping about x_l, y_l, z_l"
+    )
+    actuator_force: tuple[float, ...] = _f(
+        (0.0, 0.0, 0.0), "N",
+        "constant actuator force of each motor along its axis, tension positive",
+        low=-INF,
+    )
+
+
+@dataclass(frozen=True)
+class Gravity:
+    """Gravity along -z of the inertial frame."""
+
+    g: float = _f(9.81, "m/s^2", "magnitude of the gravitational acceleration")
+    enabled: bool = field(default=True, metadata={"unit": "", "doc": "gravity on/off"})
+
+
+@dataclass(frozen=True)
+class Solver:
+    """Time stepping: Newmark-beta with re-linearisation within each step."""
+
+    dt: float = _f(1e-4, "s", "time step", low_open=True, high=1.0)
+    t_end: float = _f(1.0, "s", "end of the simulated time", low_open=True, high=1e6)
+    beta: float = _f(0.25, "-", "Newmark beta", low_open=True, high=0.5)
+    gamma: float = _f(0.5, "-", "Newmark gamma", low=0.5, high=1.0)
+    iterations: int = _f(
+        2, "-", "linearisation passes per step (1 = lagged single pass)", low=1, high=50
+    )
+    output_interval: float = _f(
+        1e-3, "s", "simulated time between output samples", low_open=True
+    )
+
+
+@dataclass(frozen=True)
+class IsolatorModel:
+    """The whole description of a 3-UPU isolator; defaults are MODEL.md exactly."""
+
+    geometry: Geometry = field(default_factory=Geometry)
+    lower_hinge: Hinge = field(default_factory=Hinge)
+    upper_hinge: Hinge = field(default_factory=Hinge)
+    motor: Motor = field(default_factory=Motor)
+    gravity: Gravity = field(default_factory=Gravity)
+    solver: Solver = field(default_factory=Solver)
+
+    @property
+    def branch_count(self) -> int:
+        return len(self.geometry.joint_angles_deg)
+
+    def with_motor(self, **changes: Any) -> IsolatorModel:
+        """A copy with motor fields changed (k_axial=..., c_axial=...), validated."""
+        return validate(replace(self, motor=replace(self.motor, **changes)))
+
+    def with_solver(self, **changes: Any) -> IsolatorModel:
+        """A copy with solver fields changed (dt=..., t_end=...), validated."""
+        return validate(replace(self, solver=replace(self.solver, **changes)))
+
+
+SECTIONS = tuple(f.name for f in fields(IsolatorModel))
+
+
+def _check_number(where: str, value: Any, meta: dict[str, Any], integer: bool) -> None:
+    kind = "an integer" if integer else "a number"
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+        integer and not isinstance(value, int)
+    ):
+        raise ModelError(f"{where} = {value!r}: must be {kind}")
+    low, high, low_open = meta["low"], meta["high"], meta["low_open"]
+    unit = f" {meta['unit']}" if meta["unit"] not in ("", "-") else ""
+    if not math.isfinite(value):
+        raise ModelError(f"{where} = {value!r}: must be a finite number")
+    low_ok = value > low if low_open else value >= low
+    if not (low_ok and value <= high):
+        lo = f"> {low:g}" if low_open else f">= {low:g}"
+        span = lo if high == INF else f"{lo} and <= {high:g}"
+        raise ModelError(f"{where} = {value!r}: allowed range is {span}{unit}")
+
+
+def _validate_section(name: str, section: Any) -> None:
+    for f in fields(section):
+        value = getattr(section, f.name)
+        where = f"{name}.{f.name}"
+        if f.type in ("bool", bool):
+            if not isinstance(value, bool):
+                raise ModelError(f"{where} = {value!r}: must be true or false")
+            continue
+        integer = f.type in ("int", int)
+        if isinstance(value, tuple):
+            for i, item in enumerate(value):
+                _check_number(f"{where}[{i}]", item, dict(f.metadata), integer)
+        else:
+            _check_number(where, value, dict(f.metadata), integer)
+
+
+def validate(model: IsolatorModel) -> IsolatorModel:
+    """Check every field and the relations between them; return the model unchanged."""
+    for name in SECTIONS:
+        _validate_section(name, getattr(model, name))
+    g = model.geometry
+    for key in ("k_translation", "c_translation", "k_rotation", "c_rotation"):
+        for hinge in ("lower_hinge", "upper_hinge"):
+            if len(getattr(getattr(model, hinge), key)) != 3:
+                raise ModelError(f"{hinge}.{key}: needs exactly 3 values (x_l, y_l, z_l)")
+    for key in ("k_rotation", "c_rotation"):
+        if len(getattr(model.motor, key)) != 3:
+            raise ModelError(f"motor.{key}: needs exactly 3 values (x_l, y_l, z_l)")
+    n = len(g.joint_angles_deg)
+    if n < 3:
+        raise ModelError(f"geometry.joint_angles_deg: needs at least 3 branches, got {n}")
+    if len(model.motor.actuator_force) != n:
+        raise ModelError(
+            f"motor.actuator_force: needs {n} values (one per branch), "
+            f"got {len(model.motor.actuator_force)}"
+        )
+    r_b, r_p = g.lower_side / math.sqrt(3.0), g.upper_side / math.sqrt(3.0)
+    if abs(r_b - r_p) >= g.branch_length:
+        raise ModelError(
+            f"geometry.branch_length = {g.branch_length!r}: must exceed the radial "
+            f"offset |R_b - R_p| = {abs(r_b - r_p):.6g} m of the joint points"
+        )
+    s = model.solver
+    if s.gamma > 2.0 * s.beta + 1e-15 and s.beta < 0.25 * (s.gamma + 0.5) ** 2 - 1e-15:
+        # outside beta >= (gamma + 1/2)^2 / 4 Newmark is only conditionally stable
+        raise ModelError(
+            f"solver.beta = {s.beta!r}: with gamma = {s.gamma!r} Newmark is only "
+            f"conditionally stable; need beta >= {0.25 * (s.gamma + 0.5) ** 2:g}"
+        )
+    if s.output_interval < s.dt * (1 - 1e-9):
+        raise ModelError(
+            f"solver.output_interval = {s.output_interval!r}: must be >= solver.dt "
+            f"= {s.dt!r} s"
+        )
+    return model
+
+
+def _coerce(section_type: type, name: str, raw: dict[str, Any]) -> Any:
+    known = {f.name: f for f in fields(section_type)}
+    values: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key not in known:
+            allowed = ", ".join(sorted(known))
+            raise ModelError(f"unknown config key '{name}.{key}' (known: {allowed})")
+        default = known[key].default_factory() if known[key].default_factory is not \
+            dataclasses.MISSING else known[key].default  # type: ignore[misc]
+        if isinstance(default, tuple):
+            if not isinstance(value, list):
+                raise ModelError(f"{name}.{key} = {value!r}: must be a list of numbers")
+            value = tuple(float(v) if isinstance(v, int) and not isinstance(v, bool)
+                          else v for v in value)
+        elif isinstance(default, float) and isinstance(value, int) and not isinstance(
+            value, bool
+        ):
+            value = float(value)
+        values[key] = value
+    return section_type(**values)
+
+
+def model_from_dict(data: dict[str, Any]) -> IsolatorModel:
+    """Build and validate a model from a TOML-shaped dict; missing keys keep defaults."""
+    sections: dict[str, Any] = {}
+    types = {f.name: f.default_factory for f in fields(IsolatorModel)}  # type: ignore[misc]
+    for name, raw in data.items():
+        if name not in types:
+            raise ModelError(
+                f"unknown config section '[{name}]' (known: {', '.join(SECTIONS)})"
+            )
+        if not isinstance(raw, dict):
+            raise ModelError(f"config entry '{name}' must be a [section] table")
+        sections[name] = _coerce(type(types[name]()), name, raw)
+    return validate(IsolatorModel(**sections))
+
+
+def load_model(path: str | Path) -> IsolatorModel:
+    """Read a model from a TOML file; raises ModelError naming the problem."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ModelError(f"cannot read config file '{p}': {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ModelError(f"malformed config file '{p}': {exc}") from None
+    return model_from_dict(data)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)
+
+
+def model_to_toml(model: IsolatorModel) -> str:
+    """The model as TOML text, one commented key per field (unit and meaning)."""
+    lines = ["# isolator-tmm model description (SI units)"]
+    for name in SECTIONS:
+        section = getattr(model, name)
+        lines += ["", f"[{name}]"]
+        for f in fields(section):
+            unit = f.metadata.get("unit", "")
+            note = f"  # [{unit}] {f.metadata['doc']}" if unit not in ("", "-") else \
+                f"  # {f.metadata['doc']}"
+            lines.append(f"{f.name} = {_toml_value(getattr(section, f.name))}{note}")
+    return "\n".join(lines) + "\n"
+
+
+def save_model(model: IsolatorModel, path: str | Path) -> None:
+    """Write the model as TOML, atomically (no half-written file on failure)."""
+    from .io import write_text_atomic
+
+    write_text_atomic(Path(path), model_to_toml(model))
+
+
+def config_keys() -> list[tuple[str, str, str, str]]:
+    """(key, default, unit, description) of every config key, for the README."""
+    rows = []
+    default = IsolatorModel()
+    for name in SECTIONS:
+        section = getattr(default, name)
+        for f in fields(section):
+            rows.append((f"{name}.{f.name}", _toml_value(getattr(section, f.name)),
+                         f.metadata.get("unit", ""), f.metadata["doc"]))
+    return rows
