@@ -2,19 +2,65 @@
 
 from __future__ import annotations
 
+import io
 import os
 import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
+from numpy.typing import ArrayLike
 
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write text to path through a temporary file in the same folder, then rename."""
+
+@contextmanager
+def atomic_output(path: Path | str) -> Iterator[Path]:
+    """Yield a temporary path beside path; on success rename it onto path.
+
+    The temporary file lives in the same folder so that the final os.replace is atomic.
+    If the block raises, the temporary file is removed and path is left untouched.
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
-            handle.write(text)
+        yield Path(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write text to path through a temporary file in the same folder, then rename."""
+    with atomic_output(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as handle:
+        handle.write(text)
+
+
+def write_csv(path: Path | str, names: Sequence[str], columns: Sequence[ArrayLike]) -> None:
+    """Write equally long columns as a CSV with a header row, atomically.
+
+    Parameters
+    ----------
+    path : path of the CSV file
+    names : column names, written as the header row
+    columns : one 1-D array per name, all of the same length
+
+    Raises
+    ------
+    ValueError
+        If the number of names and columns differ or the columns differ in length.
+    """
+    if len(names) != len(columns):
+        raise ValueError(f"write_csv: {len(names)} names but {len(columns)} columns")
+    arrays = [np.asarray(c, dtype=float).ravel() for c in columns]
+    lengths = {a.size for a in arrays}
+    if len(lengths) > 1:
+        raise ValueError(f"write_csv: columns differ in length: {sorted(lengths)}")
+    table = np.column_stack(arrays)
+    buffer = io.StringIO()
+    # 12 significant digits keep micrometre strokes and newton forces well above the
+    # solver's own accuracy while keeping the file readable
+    np.savetxt(buffer, table, fmt="%.12g", delimiter=",", header=",".join(names),
+               comments="")
+    write_text_atomic(Path(path), buffer.getvalue())

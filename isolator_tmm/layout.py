@@ -61,20 +61,30 @@ class HingeSpec:
 
 @dataclass(frozen=True)
 class Branch:
-    """One leg: hinges[0] - bodies[0] - hinges[1] - bodies[1] - hinges[2].
+    """One leg, a serial chain from base to platform: hinge, body, hinge, ..., hinge.
 
-    lower_point lies on the base, upper_point on the platform; hinges[1] is the motor.
+    ``len(hinges) == len(bodies) + 1``; hinges[k] joins bodies[k-1] (the base for
+    k = 0) to bodies[k] (the platform for the last). lower_point lies on the base,
+    upper_point on the platform; hinges[motor_index] is the motor whose stroke and force
+    are the branch outputs. The 3-UPU leg is hinge - half - motor - half - hinge.
     """
 
     name: str
     lower_point: Array
     upper_point: Array
-    hinges: tuple[HingeSpec, HingeSpec, HingeSpec]
-    bodies: tuple[RigidBodySpec, RigidBodySpec]
+    hinges: tuple[HingeSpec, ...]
+    bodies: tuple[RigidBodySpec, ...]
+    motor_index: int = 1
+
+    def __post_init__(self) -> None:
+        if len(self.hinges) != len(self.bodies) + 1:
+            raise ValueError(f"{self.name}: need one hinge more than bodies")
+        if not 0 <= self.motor_index < len(self.hinges):
+            raise ValueError(f"{self.name}: motor_index out of range")
 
     @property
     def motor(self) -> HingeSpec:
-        return self.hinges[1]
+        return self.hinges[self.motor_index]
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,5 @@
+"""``python -m isolator_tmm``: the same command line as ``isolator-tmm``."""
+
+from .cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,236 @@
+"""Assembly of the overall transfer equation and its solution (paper section 2.4).
+
+One *pass* builds every element's transfer matrix about the current estimate, multiplies
+them along each branch (eq. 16-18), applies the boundary conditions (eq. 21: known pose
+and unknown moment and force at every branch bottom, free platform output), solves the
+6n x 6n boundary system (eq. 19-20 with the platform's compatibility rows), and
+recovers every intermediate state vector by forward multiplication.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import elements as el
+from .layout import Layout
+from .rotation import rotation_matrix
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class AssemblyData:
+    """Constant arrays derived once from a Layout, in solver order.
+
+    Hinges and bodies are numbered branch after branch, base to platform;
+    ``branch_hinges[j]`` and ``branch_bodies[j]`` list branch j's indices in order.
+    Lengths in m, masses in kg, inertias in kg m^2, stiffness and damping in SI.
+    """
+
+    n_branches: int
+    branch_hinges: tuple[tuple[int, ...], ...]
+    branch_bodies: tuple[tuple[int, ...], ...]
+    motor_hinges: Array       # (n,) int, the hinge giving each branch's stroke and force
+    base_points: Array        # (n, 3) branch bottoms in base axes
+    hinge_frames: Array       # (H, 3, 3)
+    hinge_stiffness: Array    # (H, 6)
+    hinge_damping: Array      # (H, 6)
+    hinge_actuator: Array     # (H,) int, -1 for none
+    body_mass: Array          # (B,)
+    body_inertia: Array       # (B, 3, 3)
+    body_l_ic: Array          # (B, 3)
+    body_l_io: Array          # (B, 3)
+    body_com0: Array          # (B, 3) reference centres of mass
+    platform_mass: float
+    platform_inertia: Array
+    platform_l_inputs: Array  # (n, 3)
+    platform_l_ic: Array
+    platform_com0: Array
+    gravity: Array
+
+    @property
+    def max_points(self) -> int:
+        """Connection points of the longest branch (bottom plus one per element)."""
+        return 1 + max(len(h) + len(b) for h, b in zip(self.branch_hinges,
+                                                        self.branch_bodies, strict=True))
+
+
+def assembly_data(layout: Layout) -> AssemblyData:
+    """Flatten a Layout into the arrays the passes use."""
+    hinges = layout.hinges
+    bodies = [b for br in layout.branches for b in br.bodies]
+    l_ic, l_io = [], []
+    branch_hinges, branch_bodies, motors = [], [], []
+    h0 = b0 = 0
+    for br in layout.branches:
+        for k, body in enumerate(br.bodies):
+            p_in, p_out = br.hinges[k].position, br.hinges[k + 1].position
+            l_ic.append(body.com - p_in)
+            l_io.append(p_out - p_in)
+        branch_hinges.append(tuple(range(h0, h0 + len(br.hinges))))
+        branch_bodies.append(tuple(range(b0, b0 + len(br.bodies))))
+        motors.append(h0 + br.motor_index)
+        h0 += len(br.hinges)
+        b0 += len(br.bodies)
+    tops = np.array([br.hinges[-1].position for br in layout.branches])
+    p = layout.platform
+    return AssemblyData(
+        n_branches=len(layout.branches),
+        branch_hinges=tuple(branch_hinges),
+        branch_bodies=tuple(branch_bodies),
+        motor_hinges=np.array(motors, dtype=int),
+        base_points=np.array([br.hinges[0].position for br in layout.branches]),
+        hinge_frames=np.array([h.frame for h in hinges]),
+        hinge_stiffness=np.array([h.stiffness for h in hinges], dtype=float),
+        hinge_damping=np.array([h.damping for h in hinges], dtype=float),
+        hinge_actuator=np.array([h.actuator for h in hinges], dtype=int),
+        body_mass=np.array([b.mass for b in bodies]).reshape(-1),
+        body_inertia=np.array([b.inertia for b in bodies]).reshape(-1, 3, 3),
+        body_l_ic=np.array(l_ic).reshape(-1, 3),
+        body_l_io=np.array(l_io).reshape(-1, 3),
+        body_com0=np.array([b.com for b in bodies]).reshape(-1, 3),
+        platform_mass=p.mass,
+        platform_inertia=p.inertia,
+        platform_l_inputs=tops - tops[0],
+        platform_l_ic=p.com - tops[0],
+        platform_com0=p.com,
+        gravity=np.asarray(layout.gravity, dtype=float),
+    )
+
+
+@dataclass
+class Estimate:
+    """Linearisation point of a pass: body angles, hinge deformations, platform angles."""
+
+    body_theta: Array     # (2n, 3) rad
+    hinge_d: Array        # (3n, 3) m
+    hinge_phi: Array      # (3n, 3) rad
+    platform_theta: Array  # (3,) rad
+
+
+@dataclass
+class History:
+    """Newmark history terms (b, h) of every element's variables for the current step."""
+
+    body_b: Array
+    body_h: Array
+    hinge_h: Array
+    platform_b: Array
+    platform_h: Array
+
+
+@dataclass
+class PassResult:
+    """What one pass found: Newmark variables, branch-bottom loads, all state vectors."""
+
+    body_u: Array          # (2n, 6) r_C, theta
+    hinge_u: Array         # (3n, 6) d, phi
+    platform_u: Array      # (6,) r_C, theta
+    bottom_loads: Array    # (n, 6) m, q at each branch bottom
+    states: Array          # (n, points, 13) z at the bottom and after each element of
+                           # each branch, base to platform (NaN past a short branch)
+    condition: float       # condition number of the equilibrated boundary system
+
+
+def equilibrate(matrix: Array, iterations: int = 4) -> tuple[Array, Array]:
+    """Row and column scalings (Ruiz) that bring every row and column to unit max norm."""
+    rows = np.ones(matrix.shape[0])
+    cols = np.ones(matrix.shape[1])
+    scaled = matrix.copy()
+    for _ in range(iterations):
+        r = 1.0 / np.sqrt(np.max(np.abs(scaled), axis=1))
+        c = 1.0 / np.sqrt(np.max(np.abs(scaled), axis=0))
+        scaled = r[:, None] * scaled * c[None, :]
+        rows *= r
+        cols *= c
+    return rows, cols
+
+
+def solve_boundary(matrix: Array, rhs: Array, with_condition: bool = False
+                   ) -> tuple[Array, float]:
+    """Solve the boundary system after equilibration (METHOD.md, Known pitfalls)."""
+    rows, cols = equilibrate(matrix)
+    scaled = rows[:, None] * matrix * cols[None, :]
+    y = np.linalg.solve(scaled, rows * rhs)
+    cond = float(np.linalg.cond(scaled)) if with_condition else float("nan")
+    return cols * y, cond
+
+
+def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: float,
+             base_pose: Array, actuator_forces: Array, with_condition: bool = False
+             ) -> PassResult:
+    """One linearise - multiply - solve - recover pass of MS-DT-TMM."""
+    n = data.n_branches
+    a_base = rotation_matrix(base_pose[3:])
+    theta_base = base_pose[3:]
+    hinge_lin: dict[int, el.HingeLinearisation] = {}
+    body_lin: dict[int, el.BodyLinearisation] = {}
+    element_u: list[list[Array]] = []
+    tops_e = np.zeros((13 * n, 6))      # branch-top states: E x + e, per branch blocks
+    tops_c = np.zeros(13 * n)
+    bottoms = []
+    for j in range(n):
+        mats = []
+        theta_in = theta_base
+        bodies = data.branch_bodies[j]
+        for k, h in enumerate(data.branch_hinges[j]):
+            act = data.hinge_actuator[h]
+            lin = el.hinge_linearisation(
+                data.hinge_frames[h], data.hinge_stiffness[h], data.hinge_damping[h], a1,
+                hist.hinge_h[h], theta_in, est.hinge_phi[h], est.hinge_d[h],
+                float(actuator_forces[act]) if act >= 0 else 0.0)
+            hinge_lin[h] = lin
+            mats.append(el.hinge_transfer_matrix(lin))
+            if k == len(bodies):
+                break
+            b = bodies[k]
+            blin = el.body_linearisation(
+                data.body_mass[b], data.body_inertia[b], data.gravity, a0, a1,
+                hist.body_b[b], hist.body_h[b], est.body_theta[b])
+            body_lin[b] = blin
+            mats.append(el.body_transfer_matrix(blin, data.body_l_ic[b], data.body_l_io[b]))
+            theta_in = est.body_theta[b]
+        product = mats[0]
+        for u in mats[1:]:
+            product = u @ product
+        element_u.append(mats)
+        r_bottom = base_pose[:3] + a_base @ data.base_points[j]
+        known = np.concatenate([r_bottom, theta_base])
+        bottoms.append(known)
+        tops_e[13 * j:13 * j + 13] = product[:, 6:12]
+        tops_c[13 * j:13 * j + 13] = product[:, 0:6] @ known + product[:, 12]
+    plin = el.body_linearisation(
+        data.platform_mass, data.platform_inertia, data.gravity, a0, a1, hist.platform_b,
+        hist.platform_h, est.platform_theta)
+    rows, rhs = el.platform_equations(plin, data.platform_l_inputs, data.platform_l_ic)
+    # block-diagonal E: the platform rows act on each branch's own 13 columns
+    system = np.zeros((6 * n, 6 * n))
+    for j in range(n):
+        system[:, 6 * j:6 * j + 6] = rows[:, 13 * j:13 * j + 13] @ tops_e[13 * j:13 * j + 13]
+    loads, cond = solve_boundary(system, rhs - rows @ tops_c, with_condition)
+    loads = loads.reshape(n, 6)
+    states = np.full((n, data.max_points, 13), np.nan)
+    body_u = np.zeros((len(data.body_mass), 6))
+    hinge_u = np.zeros((len(data.hinge_frames), 6))
+    tops = np.zeros((n, 13))
+    for j in range(n):
+        z = np.concatenate([bottoms[j], loads[j], [1.0]])
+        states[j, 0] = z
+        for k, u in enumerate(element_u[j]):
+            if k % 2 == 0:
+                h = data.branch_hinges[j][k // 2]
+                d, phi = el.hinge_deformation(hinge_lin[h], z)
+                hinge_u[h] = np.concatenate([d, phi])
+            else:
+                b = data.branch_bodies[j][k // 2]
+                body_u[b] = el.body_newmark_variables(body_lin[b], data.body_l_ic[b], z)
+            z = u @ z
+            states[j, k + 1] = z
+        tops[j] = z
+    psi_c, c_c = el.lever(plin, data.platform_l_ic)
+    top1 = tops[0]
+    platform_u = np.concatenate([top1[:3] + psi_c @ top1[3:6] + c_c, top1[3:6]])
+    return PassResult(body_u, hinge_u, platform_u, loads, states, cond)

@@ -1,0 +1,314 @@
+"""Time stepping of MS-DT-TMM: the thin stateful layer over the pure numerics.
+
+:class:`Simulation` owns time, the Newmark variables of every element and the status;
+each step calls the pure pass of :mod:`isolator_tmm.assembly` one or more times
+(re-linearising about the latest solution) and then updates velocities and
+accelerations. :func:`simulate` and :func:`static_equilibrium` are the one-call forms.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .assembly import AssemblyData, Estimate, History, PassResult, assembly_data, run_pass
+from .excitation import ActuatorForces, BaseMotion, constant_forces, paper_base_motion
+from .layout import Layout, output_names, three_upu_layout
+from .model import IsolatorModel
+from .newmark import NewmarkCoefficients, newmark_history, newmark_predictor, newmark_update
+from .rotation import angular_velocity_matrix, angular_velocity_matrix_rate, rotation_matrix
+
+Array = NDArray[np.float64]
+
+
+class SimulationError(RuntimeError):
+    """The solver could not continue (diverged, non-finite state, singular system)."""
+
+
+@dataclass
+class SimulationResult:
+    """Output samples of a run.
+
+    Attributes
+    ----------
+    time : (n,) s
+    outputs : dict name -> (n,) array, the MODEL.md outputs (m, rad, N)
+    names : output names in CSV column order
+    states : (n, branches, 6, 13) state vectors at every connection point of every
+        branch (bottom, after each of the five elements), or None if not recorded
+    """
+
+    time: Array
+    outputs: dict[str, Array]
+    names: list[str]
+    states: Array | None = None
+
+    def as_array(self) -> Array:
+        """(n, 1 + outputs) array: time, then the outputs in ``names`` order."""
+        return np.column_stack([self.time] + [self.outputs[k] for k in self.names])
+
+
+@dataclass
+class ElementState:
+    """Newmark variables u, v, a of every element: bodies (r_C, theta), hinges (d, phi)."""
+
+    body: Array = field(default_factory=lambda: np.zeros((0, 3, 6)))
+    hinge: Array = field(default_factory=lambda: np.zeros((0, 3, 6)))
+    platform: Array = field(default_factory=lambda: np.zeros((3, 6)))
+
+
+def _check_solvable(data: AssemblyData, a1: float, static: bool) -> None:
+    eff = data.hinge_stiffness + (0.0 if static else a1) * data.hinge_damping
+    bad = np.argwhere(eff <= 0.0)
+    if bad.size:
+        h, axis = bad[0]
+        what = ("x", "y", "z", "rx", "ry", "rz")[axis]
+        need = "stiffness" if static else "stiffness or damping"
+        raise SimulationError(
+            f"hinge {h} direction {what}: zero {need}; a free direction needs a joint "
+            f"element that the transfer matrix method here does not model")
+
+
+def solve_static(data: AssemblyData, base_pose: Array, actuator_forces: Array,
+                 tolerance: float = 1e-13, max_passes: int = 100) -> PassResult:
+    """Static equilibrium: the pass with a0 = a1 = 0 and no history, iterated.
+
+    Iterates until the linearisation point stops moving (max change in angles in rad
+    and deformations in m below ``tolerance``).
+    """
+    _check_solvable(data, 0.0, static=True)
+    n = data.n_branches
+    nb, nh = len(data.body_mass), len(data.hinge_frames)
+    est = Estimate(np.tile(base_pose[3:], (nb, 1)), np.zeros((nh, 3)),
+                   np.zeros((nh, 3)), base_pose[3:].copy())
+    zero6 = np.zeros((nb, 6))
+    hist = History(zero6, zero6, np.zeros((nh, 6)), np.zeros(6), np.zeros(6))
+    for _ in range(max_passes):
+        res = run_pass(data, est, hist, 0.0, 0.0, base_pose, actuator_forces)
+        new = _estimate_from(res)
+        change = max(np.max(np.abs(new.body_theta - est.body_theta), initial=0.0),
+                     np.max(np.abs(new.hinge_d - est.hinge_d)),
+                     np.max(np.abs(new.hinge_phi - est.hinge_phi)),
+                     np.max(np.abs(new.platform_theta - est.platform_theta)))
+        est = new
+        if not np.isfinite(change):
+            break
+        if change < tolerance:
+            return res
+    raise SimulationError("static equilibrium did not converge")
+
+
+def _estimate_from(res: PassResult) -> Estimate:
+    return Estimate(res.body_u[:, 3:].copy(), res.hinge_u[:, :3].copy(),
+                    res.hinge_u[:, 3:].copy(), res.platform_u[3:].copy())
+
+
+def outputs_of(data: AssemblyData, res: PassResult, hinge_v: Array,
+               actuator_forces: Array) -> dict[str, float]:
+    """The MODEL.md outputs from a pass and the hinge deformation rates."""
+    n = data.n_branches
+    values = list(res.platform_u)
+    motors = list(data.motor_hinges)
+    values += [res.hinge_u[h, 2] for h in motors]
+    for j, h in enumerate(motors):
+        k, c = data.hinge_stiffness[h, 2], data.hinge_damping[h, 2]
+        act = data.hinge_actuator[h]
+        f_act = float(actuator_forces[act]) if act >= 0 else 0.0
+        values.append(k * res.hinge_u[h, 2] + c * hinge_v[h, 2] + f_act)
+    values += list(-res.bottom_loads[:, 3:].sum(axis=0))
+    return dict(zip(output_names(n), (float(v) for v in values), strict=True))
+
+
+class Simulation:
+    """A DT-TMM simulation of a parallel isolator, stepped in time.
+
+    Parameters
+    ----------
+    model : the model description (solver settings included).
+    base : prescribed base motion; default the paper's eq. (22).
+    actuator : t -> (branches,) actuator forces, N, tension positive; default the
+        model's constant ``motor.actuator_force``.
+    layout : the bodies and hinges; default the 3-UPU built from ``model``.
+    """
+
+    def __init__(self, model: IsolatorModel, base: BaseMotion | None = None,
+                 actuator: ActuatorForces | None = None, layout: Layout | None = None
+                 ) -> None:
+        self.model = model
+        self.layout = layout if layout is not None else three_upu_layout(model)
+        self.data = assembly_data(self.layout)
+        self.base = base if base is not None else paper_base_motion()
+        if actuator is None:
+            # a layout not built from the model may have another number of branches
+            given = np.asarray(model.motor.actuator_force, dtype=float)
+            n = self.data.n_branches
+            actuator = constant_forces(given if given.shape == (n,) else np.zeros(n))
+        self.actuator = actuator
+        s = model.solver
+        self.coefficients = NewmarkCoefficients(s.dt, s.beta, s.gamma)
+        self.iterations = s.iterations
+        self.names = output_names(self.data.n_branches)
+        _check_solvable(self.data, self.coefficients.a1, static=False)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self, t0: float = 0.0) -> None:
+        """Static equilibrium at the base pose at t0, every body co-moving with the base."""
+        self.time = t0
+        self.step_count = 0
+        forces = self._forces(t0)
+        res = solve_static(self.data, self.base.pose(t0), forces)
+        self.last = res
+        self.state = self._co_moving_state(res, t0)
+        self.current_outputs = outputs_of(self.data, res, self.state.hinge[:, 1], forces)
+
+    def _forces(self, t: float) -> Array:
+        f = np.asarray(self.actuator(t), dtype=float)
+        if f.shape != (self.data.n_branches,) or not np.all(np.isfinite(f)):
+            raise SimulationError(
+                f"actuator forces at t = {t:g} s: need {self.data.n_branches} finite "
+                f"values, got {f!r}")
+        return f
+
+    def _co_moving_state(self, res: PassResult, t: float) -> ElementState:
+        """Velocities of a rigid motion with the base; accelerations consistent with it."""
+        pose, vel, acc = self.base.pose(t), self.base.velocity(t), self.base.acceleration(t)
+        h_b = angular_velocity_matrix(pose[3:])
+        omega = h_b @ vel[3:]
+        alpha = h_b @ acc[3:] + angular_velocity_matrix_rate(pose[3:], vel[3:]) @ vel[3:]
+
+        def point_acc(p: Array) -> Array:
+            arm = p - pose[:3]
+            return acc[:3] + np.cross(alpha, arm) + np.cross(omega, np.cross(omega, arm))
+
+        def body_uva(u: Array, inertia_ref: Array) -> Array:
+            theta = u[3:]
+            h = angular_velocity_matrix(theta)
+            theta_dot = np.linalg.solve(h, omega)
+            att = rotation_matrix(theta)
+            j = att @ inertia_ref @ att.T
+            # free bodies feel no net force yet: their accelerations follow Newton-Euler
+            alpha_body = -np.linalg.solve(j, np.cross(omega, j @ omega))
+            theta_dd = np.linalg.solve(
+                h, alpha_body - angular_velocity_matrix_rate(theta, theta_dot) @ theta_dot)
+            v = np.concatenate([vel[:3] + np.cross(omega, u[:3] - pose[:3]), theta_dot])
+            return np.stack([u, v, np.concatenate([np.zeros(3), theta_dd])])
+
+        d = self.data
+        body = np.array([body_uva(u, d.body_inertia[b]) for b, u in enumerate(res.body_u)]
+                        ).reshape(-1, 3, 6)
+        platform = body_uva(res.platform_u, d.platform_inertia)
+        hinge = np.zeros((len(d.hinge_frames), 3, 6))
+        hinge[:, 0] = res.hinge_u
+        for j in range(d.n_branches):
+            # only the base-side hinges see an acceleration difference at the start
+            h0 = d.branch_hinges[j][0]
+            frame = rotation_matrix(pose[3:]) @ d.hinge_frames[h0]
+            a_rel = -point_acc(res.states[j, 0, :3])
+            hinge[h0, 2, :3] = frame.T @ a_rel
+            hinge[h0, 2, 3:] = -frame.T @ alpha
+        return ElementState(body, hinge, platform)
+
+    # --------------------------------------------------------------- stepping
+    def step(self, dt: float | None = None) -> dict[str, float]:
+        """Advance one time step; return the outputs at the new time."""
+        c = self.coefficients if dt is None else NewmarkCoefficients(
+            dt, self.coefficients.beta, self.coefficients.gamma)
+        t_new = self.time + c.dt
+        pose = self.base.pose(t_new)
+        forces = self._forces(t_new)
+        st = self.state
+        body_b, body_h = newmark_history(c, st.body[:, 0], st.body[:, 1], st.body[:, 2])
+        hinge_b, hinge_h = newmark_history(c, st.hinge[:, 0], st.hinge[:, 1], st.hinge[:, 2])
+        plat_b, plat_h = newmark_history(c, *st.platform)
+        hist = History(body_b, body_h, hinge_h, plat_b, plat_h)
+        body_p = newmark_predictor(c, *np.moveaxis(st.body, 1, 0))
+        hinge_p = newmark_predictor(c, *np.moveaxis(st.hinge, 1, 0))
+        est = Estimate(body_p[:, 3:], hinge_p[:, :3], hinge_p[:, 3:],
+                       newmark_predictor(c, *st.platform)[3:])
+        for _ in range(self.iterations):
+            res = run_pass(self.data, est, hist, c.a0, c.a1, pose, forces)
+            est = Estimate(res.body_u[:, 3:], res.hinge_u[:, :3], res.hinge_u[:, 3:],
+                           res.platform_u[3:])
+        if not (np.all(np.isfinite(res.hinge_u)) and np.all(np.isfinite(res.body_u))):
+            raise SimulationError(f"non-finite state at t = {t_new:.6g} s: the solver "
+                                  f"diverged (try a smaller dt or more iterations)")
+        new = ElementState(np.empty_like(st.body), np.empty_like(st.hinge),
+                           np.empty_like(st.platform))
+        for name, b, h, u in (("body", body_b, body_h, res.body_u),
+                              ("hinge", hinge_b, hinge_h, res.hinge_u),
+                              ("platform", plat_b, plat_h, res.platform_u)):
+            v, a = newmark_update(c, u, b, h)
+            getattr(new, name)[...] = np.stack([u, v, a], axis=-2)
+        self.state = new
+        self.last = res
+        self.time = t_new
+        self.step_count += 1
+        self.current_outputs = outputs_of(self.data, res, new.hinge[:, 1], forces)
+        if abs(self.current_outputs["platform_z"] - pose[2]) > 10.0 * (
+                abs(self.data.platform_com0[2]) + 1.0):
+            raise SimulationError(f"the platform left the workspace at t = {t_new:.6g} s")
+        return self.current_outputs
+
+    def run(self, t_end: float | None = None, output_interval: float | None = None,
+            progress: bool = False, record_states: bool = False) -> SimulationResult:
+        """Step from the current time to t_end (s), sampling every output_interval (s)."""
+        s = self.model.solver
+        t_end = s.t_end if t_end is None else t_end
+        interval = s.output_interval if output_interval is None else output_interval
+        dt = self.coefficients.dt
+        n_steps = int(round((t_end - self.time) / dt))
+        stride = max(1, int(round(interval / dt)))
+        times = [self.time]
+        rows = [list(self.current_outputs.values())]
+        states = [self.last.states.copy()] if record_states else []
+        bar = _progress_bar(n_steps, "simulate") if progress else None
+        try:
+            for i in range(1, n_steps + 1):
+                self.step()
+                if i % stride == 0 or i == n_steps:
+                    times.append(self.time)
+                    rows.append(list(self.current_outputs.values()))
+                    if record_states:
+                        states.append(self.last.states.copy())
+                if bar is not None and i % 100 == 0:
+                    bar.update(100)
+        finally:
+            if bar is not None:
+                bar.close()
+        table = np.array(rows)
+        outputs = {k: table[:, i] for i, k in enumerate(self.names)}
+        return SimulationResult(np.array(times), outputs, list(self.names),
+                                np.array(states) if record_states else None)
+
+
+def _progress_bar(total: int, label: str):  # type: ignore[no-untyped-def]
+    from .progress import ProgressBar
+
+    return ProgressBar(total, label)
+
+
+def simulate(model: IsolatorModel, base: BaseMotion | None = None,
+             actuator: ActuatorForces | None = None, *, progress: bool = False,
+             record_states: bool = False, layout: Layout | None = None
+             ) -> SimulationResult:
+    """Run the model from static equilibrium to ``model.solver.t_end``.
+
+    Base motion defaults to the paper's eq. (22); outputs are sampled every
+    ``model.solver.output_interval``.
+    """
+    sim = Simulation(model, base, actuator, layout)
+    return sim.run(progress=progress, record_states=record_states)
+
+
+def static_equilibrium(model: IsolatorModel, base_pose: Array | None = None,
+                       layout: Layout | None = None) -> dict[str, float]:
+    """Static equilibrium under gravity: the MODEL.md outputs (m, rad, N)."""
+    layout = layout if layout is not None else three_upu_layout(model)
+    data = assembly_data(layout)
+    pose = np.zeros(6) if base_pose is None else np.asarray(base_pose, dtype=float)
+    forces = np.asarray(model.motor.actuator_force, dtype=float)
+    res = solve_static(data, pose, forces)
+    return outputs_of(data, res, np.zeros((len(data.hinge_frames), 6)), forces)

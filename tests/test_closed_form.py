@@ -1,0 +1,74 @@
+"""DT-TMM against closed-form solutions that owe nothing to the solver."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from isolator_tmm.excitation import HarmonicBaseMotion
+from isolator_tmm.layout import Branch, HingeSpec, Layout, RigidBodySpec
+from isolator_tmm.model import IsolatorModel
+from isolator_tmm.simulation import Simulation
+
+
+def oscillator_response(m: float, k: float, c: float, amp: float, omega: float,
+                        t: np.ndarray) -> np.ndarray:
+    """Relative displacement y of m y'' + c y' + k y = m amp omega^2 sin(omega t),
+    y(0) = y'(0) = 0 (base-excited single-degree-of-freedom oscillator)."""
+    f0 = m * amp * omega**2
+    den = (k - m * omega**2) ** 2 + (c * omega) ** 2
+    a_s = f0 * (k - m * omega**2) / den      # sin coefficient of the particular part
+    a_c = -f0 * c * omega / den              # cos coefficient
+    wn = math.sqrt(k / m)
+    zeta = c / (2.0 * math.sqrt(k * m))
+    wd = wn * math.sqrt(1.0 - zeta**2)
+    # homogeneous part fixed by y(0) = 0, y'(0) = 0
+    c1 = -a_c
+    c2 = (-a_s * omega + zeta * wn * c1) / wd
+    return (a_s * np.sin(omega * t) + a_c * np.cos(omega * t)
+            + np.exp(-zeta * wn * t) * (c1 * np.cos(wd * t) + c2 * np.sin(wd * t)))
+
+
+def single_hinge_layout(k: np.ndarray, c: np.ndarray, mass: float, inertia: np.ndarray,
+                        height: float) -> Layout:
+    """One rigid body on one spring-damper hinge at the origin, centre of mass above it."""
+    hinge = HingeSpec("hinge", np.zeros(3), np.eye(3), k, c, actuator=-1)
+    body = RigidBodySpec("body", mass, inertia, np.array([0.0, 0.0, height]))
+    base = RigidBodySpec("base", 1.0, np.eye(3), np.zeros(3))
+    branch = Branch("branch1", np.zeros(3), np.zeros(3), (hinge,), (), motor_index=0)
+    return Layout(base, body, (branch,), np.zeros(3))
+
+
+AXES = ["platform_x", "platform_y", "platform_z", "platform_rx", "platform_ry",
+        "platform_rz"]
+
+
+def oscillator_error(axis: int, dt: float) -> float:
+    """Largest DT-TMM error of one body on one hinge, relative to the peak-to-peak."""
+    m, inertia = 0.7, np.diag([2e-3, 3e-3, 4e-3])
+    k = np.array([4e4, 5e4, 6e4, 80.0, 90.0, 100.0])
+    c = np.array([6.0, 7.0, 8.0, 0.02, 0.03, 0.04])
+    layout = single_hinge_layout(k, c, m, inertia, height=0.0)
+    amp, omega = (1e-3 if axis < 3 else 1e-2), 2 * math.pi * 15.0
+    amplitude = [0.0] * 6
+    amplitude[axis] = amp
+    base = HarmonicBaseMotion(tuple(amplitude), omega)
+    model = IsolatorModel().with_solver(dt=dt, iterations=2)
+    res = Simulation(model, base, layout=layout).run(t_end=0.2, output_interval=2e-4)
+    relative = res.outputs[AXES[axis]] - amp * np.sin(omega * res.time)
+    mass = m if axis < 3 else inertia[axis - 3, axis - 3]
+    exact = oscillator_response(mass, k[axis], c[axis], amp, omega, res.time)
+    return float(np.max(np.abs(relative - exact)) / np.ptp(exact))
+
+
+@pytest.mark.parametrize("axis", [0, 2, 3, 5])
+def test_body_on_hinge_matches_damped_oscillator(axis: int) -> None:
+    assert oscillator_error(axis, 1e-4) < 3e-4
+
+
+@pytest.mark.parametrize("axis", [2, 5])
+def test_halving_dt_shrinks_error_four_fold(axis: int) -> None:
+    ratio = oscillator_error(axis, 2e-4) / oscillator_error(axis, 1e-4)
+    assert 3.6 < ratio < 4.4
