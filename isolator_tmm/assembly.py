@@ -52,10 +52,14 @@ class AssemblyData:
     gravity: Array
 
     @property
+    def branch_points(self) -> list[int]:
+        """Connection points of each branch: its bottom plus one after each element."""
+        return [1 + len(h) + len(b) for h, b in zip(self.branch_hinges, self.branch_bodies,
+                                                    strict=True)]
+
+    @property
     def max_points(self) -> int:
-        """Connection points of the longest branch (bottom plus one per element)."""
-        return 1 + max(len(h) + len(b) for h, b in zip(self.branch_hinges,
-                                                        self.branch_bodies, strict=True))
+        return max(self.branch_points)
 
 
 def assembly_data(layout: Layout) -> AssemblyData:
@@ -103,11 +107,17 @@ def assembly_data(layout: Layout) -> AssemblyData:
 
 @dataclass
 class Estimate:
-    """Linearisation point of a pass: body angles, hinge deformations, platform angles."""
+    """Linearisation point of a pass.
 
-    body_theta: Array     # (2n, 3) rad
-    hinge_d: Array        # (3n, 3) m
-    hinge_phi: Array      # (3n, 3) rad
+    states holds the estimated state vector at every connection point (positions
+    and loads are taken from it); the angles of bodies and platform and the hinge
+    deformations are held separately so that a predictor can set them.
+    """
+
+    states: Array          # (n, points, 13)
+    body_theta: Array      # (B, 3) rad
+    hinge_d: Array         # (H, 3) m
+    hinge_phi: Array       # (H, 3) rad
     platform_theta: Array  # (3,) rad
 
 
@@ -169,8 +179,9 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
     hinge_lin: dict[int, el.HingeLinearisation] = {}
     body_lin: dict[int, el.BodyLinearisation] = {}
     element_u: list[list[Array]] = []
-    tops_e = np.zeros((13 * n, 6))      # branch-top states: E x + e, per branch blocks
-    tops_c = np.zeros(13 * n)
+    dtype = np.result_type(a0, a1, hist.body_b)
+    tops_e = np.zeros((13 * n, 6), dtype=dtype)   # branch-top states E x + e, per branch
+    tops_c = np.zeros(13 * n, dtype=dtype)
     bottoms = []
     for j in range(n):
         mats = []
@@ -178,9 +189,11 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
         bodies = data.branch_bodies[j]
         for k, h in enumerate(data.branch_hinges[j]):
             act = data.hinge_actuator[h]
+            z_est = est.states[j, 2 * k].copy()
+            z_est[3:6] = theta_in
             lin = el.hinge_linearisation(
                 data.hinge_frames[h], data.hinge_stiffness[h], data.hinge_damping[h], a1,
-                hist.hinge_h[h], theta_in, est.hinge_phi[h], est.hinge_d[h],
+                hist.hinge_h[h], z_est, est.hinge_d[h], est.hinge_phi[h],
                 float(actuator_forces[act]) if act >= 0 else 0.0)
             hinge_lin[h] = lin
             mats.append(el.hinge_transfer_matrix(lin))
@@ -191,7 +204,10 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
                 data.body_mass[b], data.body_inertia[b], data.gravity, a0, a1,
                 hist.body_b[b], hist.body_h[b], est.body_theta[b])
             body_lin[b] = blin
-            mats.append(el.body_transfer_matrix(blin, data.body_l_ic[b], data.body_l_io[b]))
+            z_est = est.states[j, 2 * k + 1].copy()
+            z_est[3:6] = est.body_theta[b]
+            mats.append(el.body_transfer_matrix(blin, data.body_l_ic[b], data.body_l_io[b],
+                                                z_est))
             theta_in = est.body_theta[b]
         product = mats[0]
         for u in mats[1:]:
@@ -205,17 +221,20 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
     plin = el.body_linearisation(
         data.platform_mass, data.platform_inertia, data.gravity, a0, a1, hist.platform_b,
         hist.platform_h, est.platform_theta)
-    rows, rhs = el.platform_equations(plin, data.platform_l_inputs, data.platform_l_ic)
+    top_est = np.array([est.states[j, data.branch_points[j] - 1] for j in range(n)])
+    top_est[:, 3:6] = est.platform_theta
+    rows, rhs = el.platform_equations(plin, data.platform_l_inputs, data.platform_l_ic,
+                                      top_est)
     # block-diagonal E: the platform rows act on each branch's own 13 columns
-    system = np.zeros((6 * n, 6 * n))
+    system = np.zeros((6 * n, 6 * n), dtype=dtype)
     for j in range(n):
         system[:, 6 * j:6 * j + 6] = rows[:, 13 * j:13 * j + 13] @ tops_e[13 * j:13 * j + 13]
     loads, cond = solve_boundary(system, rhs - rows @ tops_c, with_condition)
     loads = loads.reshape(n, 6)
-    states = np.full((n, data.max_points, 13), np.nan)
-    body_u = np.zeros((len(data.body_mass), 6))
-    hinge_u = np.zeros((len(data.hinge_frames), 6))
-    tops = np.zeros((n, 13))
+    states = np.full((n, data.max_points, 13), np.nan, dtype=dtype)
+    body_u = np.zeros((len(data.body_mass), 6), dtype=dtype)
+    hinge_u = np.zeros((len(data.hinge_frames), 6), dtype=dtype)
+    tops = np.zeros((n, 13), dtype=dtype)
     for j in range(n):
         z = np.concatenate([bottoms[j], loads[j], [1.0]])
         states[j, 0] = z
@@ -230,7 +249,8 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
             z = u @ z
             states[j, k + 1] = z
         tops[j] = z
-    psi_c, c_c = el.lever(plin, data.platform_l_ic)
+    psi_c, r_ic = el.lever(plin, data.platform_l_ic)
     top1 = tops[0]
-    platform_u = np.concatenate([top1[:3] + psi_c @ top1[3:6] + c_c, top1[3:6]])
+    platform_u = np.concatenate([top1[:3] + r_ic + psi_c @ (top1[3:6] - plin.theta),
+                                 top1[3:6]])
     return PassResult(body_u, hinge_u, platform_u, loads, states, cond)

@@ -20,6 +20,12 @@ def skew(v: Array) -> Array:
     )
 
 
+def cross(a: Array, b: Array) -> Array:
+    """a x b for 3-vectors; np.cross's generality costs more than the product here."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def rotation_matrix(theta: Array) -> Array:
     """A(theta) = Rz Ry Rx, body to inertial (paper eq. 10, corrected)."""
     sx, sy, sz = np.sin(theta)

@@ -18,7 +18,12 @@ from .excitation import ActuatorForces, BaseMotion, constant_forces, paper_base_
 from .layout import Layout, output_names, three_upu_layout
 from .model import IsolatorModel
 from .newmark import NewmarkCoefficients, newmark_history, newmark_predictor, newmark_update
-from .rotation import angular_velocity_matrix, angular_velocity_matrix_rate, rotation_matrix
+from .rotation import (
+    angular_velocity_matrix,
+    angular_velocity_matrix_rate,
+    cross,
+    rotation_matrix,
+)
 
 Array = NDArray[np.float64]
 
@@ -81,7 +86,9 @@ def solve_static(data: AssemblyData, base_pose: Array, actuator_forces: Array,
     _check_solvable(data, 0.0, static=True)
     n = data.n_branches
     nb, nh = len(data.body_mass), len(data.hinge_frames)
-    est = Estimate(np.tile(base_pose[3:], (nb, 1)), np.zeros((nh, 3)),
+    states = np.zeros((n, data.max_points, 13))
+    states[..., 12] = 1.0
+    est = Estimate(states, np.tile(base_pose[3:], (nb, 1)), np.zeros((nh, 3)),
                    np.zeros((nh, 3)), base_pose[3:].copy())
     zero6 = np.zeros((nb, 6))
     hist = History(zero6, zero6, np.zeros((nh, 6)), np.zeros(6), np.zeros(6))
@@ -101,7 +108,7 @@ def solve_static(data: AssemblyData, base_pose: Array, actuator_forces: Array,
 
 
 def _estimate_from(res: PassResult) -> Estimate:
-    return Estimate(res.body_u[:, 3:].copy(), res.hinge_u[:, :3].copy(),
+    return Estimate(res.states, res.body_u[:, 3:].copy(), res.hinge_u[:, :3].copy(),
                     res.hinge_u[:, 3:].copy(), res.platform_u[3:].copy())
 
 
@@ -181,7 +188,7 @@ class Simulation:
 
         def point_acc(p: Array) -> Array:
             arm = p - pose[:3]
-            return acc[:3] + np.cross(alpha, arm) + np.cross(omega, np.cross(omega, arm))
+            return acc[:3] + cross(alpha, arm) + cross(omega, cross(omega, arm))
 
         def body_uva(u: Array, inertia_ref: Array) -> Array:
             theta = u[3:]
@@ -190,10 +197,10 @@ class Simulation:
             att = rotation_matrix(theta)
             j = att @ inertia_ref @ att.T
             # free bodies feel no net force yet: their accelerations follow Newton-Euler
-            alpha_body = -np.linalg.solve(j, np.cross(omega, j @ omega))
+            alpha_body = -np.linalg.solve(j, cross(omega, j @ omega))
             theta_dd = np.linalg.solve(
                 h, alpha_body - angular_velocity_matrix_rate(theta, theta_dot) @ theta_dot)
-            v = np.concatenate([vel[:3] + np.cross(omega, u[:3] - pose[:3]), theta_dot])
+            v = np.concatenate([vel[:3] + cross(omega, u[:3] - pose[:3]), theta_dot])
             return np.stack([u, v, np.concatenate([np.zeros(3), theta_dd])])
 
         d = self.data
@@ -211,6 +218,30 @@ class Simulation:
             hinge[h0, 2, 3:] = -frame.T @ alpha
         return ElementState(body, hinge, platform)
 
+    def energy(self) -> dict[str, float]:
+        """Kinetic, elastic and gravitational energy of the current state, J.
+
+        Elastic energy is 1/2 d^T K d + 1/2 phi^T K' phi over all hinges; gravity's
+        potential is -m g . r_C over the free bodies.
+        """
+        d = self.data
+        kinetic = 0.0
+        gravity = 0.0
+        bodies = [(d.body_mass[b], d.body_inertia[b], self.state.body[b])
+                  for b in range(len(d.body_mass))]
+        bodies.append((d.platform_mass, d.platform_inertia, self.state.platform))
+        for mass, inertia_ref, uva in bodies:
+            u, v = uva[0], uva[1]
+            att = rotation_matrix(u[3:])
+            omega = angular_velocity_matrix(u[3:]) @ v[3:]
+            kinetic += 0.5 * mass * v[:3] @ v[:3] + 0.5 * omega @ (
+                att @ inertia_ref @ att.T) @ omega
+            gravity -= mass * d.gravity @ u[:3]
+        deformation = self.state.hinge[:, 0]
+        elastic = 0.5 * float(np.sum(d.hinge_stiffness * deformation**2))
+        return {"kinetic": float(kinetic), "elastic": elastic, "gravity": float(gravity),
+                "total": float(kinetic + elastic + gravity)}
+
     # --------------------------------------------------------------- stepping
     def step(self, dt: float | None = None) -> dict[str, float]:
         """Advance one time step; return the outputs at the new time."""
@@ -226,12 +257,11 @@ class Simulation:
         hist = History(body_b, body_h, hinge_h, plat_b, plat_h)
         body_p = newmark_predictor(c, *np.moveaxis(st.body, 1, 0))
         hinge_p = newmark_predictor(c, *np.moveaxis(st.hinge, 1, 0))
-        est = Estimate(body_p[:, 3:], hinge_p[:, :3], hinge_p[:, 3:],
+        est = Estimate(self.last.states, body_p[:, 3:], hinge_p[:, :3], hinge_p[:, 3:],
                        newmark_predictor(c, *st.platform)[3:])
         for _ in range(self.iterations):
             res = run_pass(self.data, est, hist, c.a0, c.a1, pose, forces)
-            est = Estimate(res.body_u[:, 3:], res.hinge_u[:, :3], res.hinge_u[:, 3:],
-                           res.platform_u[3:])
+            est = _estimate_from(res)
         if not (np.all(np.isfinite(res.hinge_u)) and np.all(np.isfinite(res.body_u))):
             raise SimulationError(f"non-finite state at t = {t_new:.6g} s: the solver "
                                   f"diverged (try a smaller dt or more iterations)")
