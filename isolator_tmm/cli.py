@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -96,18 +97,18 @@ def model_from_args(args: argparse.Namespace) -> IsolatorModel:
     under its config key (e.g. motor.k_axial), the same name a config file uses.
     """
     model = load_model(args.config) if args.config is not None else IsolatorModel()
-    motor = _given(args, k_axial="k_axial", c_axial="c_axial")
+    motor = _given(args, "k_axial", "c_axial")
     if motor:
         model = model.with_motor(**motor)
-    solver = _given(args, t_end="t_end", dt="dt", output_interval="output_interval")
+    solver = _given(args, "t_end", "dt", "output_interval")
     if solver:
         model = model.with_solver(**solver)
     return model
 
 
-def _given(args: argparse.Namespace, **fields: str) -> dict[str, float]:
-    """{field: value} of the options (attribute names) that were given on the command line."""
-    values = {f: getattr(args, attr, None) for f, attr in fields.items()}
+def _given(args: argparse.Namespace, *fields: str) -> dict[str, float]:
+    """{field: value} of the options that were given; each option's dest is its field."""
+    values = {f: getattr(args, f, None) for f in fields}
     return {f: v for f, v in values.items() if v is not None}
 
 
@@ -196,7 +197,8 @@ def static_table(values: Mapping[str, float], names: Sequence[str],
               ("Force of the lower hinges on the base", "base_force_")]
     for title, prefix in groups:
         lines += ["", title]
-        lines += [f"  {n:<16} {float(values[n]):>14.7g} {output_unit(n)}"
+        # + 0.0 turns a -0.0 from cancelling terms into a plain 0
+        lines += [f"  {n:<16} {float(values[n]) + 0.0:>14.7g} {output_unit(n)}"
                   for n in names if n.startswith(prefix)]
     return "\n".join(lines)
 
@@ -213,18 +215,26 @@ def _fail(message: str, status: int) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line with argv (sys.argv[1:] when None); return the exit status."""
-    parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args = build_parser().parse_args(argv)
+        return int(args.handler(args))
     except SystemExit as exc:  # --help and --version print and ask to exit
         return exc.code if isinstance(exc.code, int) else 0
-    except CliError as exc:
-        return _fail(str(exc), exc.status)
-    try:
-        return int(args.handler(args))
     except CliError as exc:
         return _fail(str(exc), exc.status)
     except ModelError as exc:
         return _fail(str(exc), EXIT_USAGE)
     except KeyboardInterrupt:
         return _fail("interrupted", 130)
+    except BrokenPipeError:  # the reader went away (`... | head`): no traceback
+        _silence_stdout()
+        return 141
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's final flush cannot fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # a stdout without a file descriptor (tests)
+        pass

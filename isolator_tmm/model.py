@@ -259,6 +259,8 @@ def load_model(path: str | Path) -> IsolatorModel:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ModelError(f"cannot read config file '{p}': {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ModelError(f"cannot read config file '{p}': not UTF-8 text") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

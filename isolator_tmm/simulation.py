@@ -119,7 +119,7 @@ def outputs_of(data: AssemblyData, res: PassResult, hinge_v: Array,
     values = list(res.platform_u)
     motors = list(data.motor_hinges)
     values += [res.hinge_u[h, 2] for h in motors]
-    for j, h in enumerate(motors):
+    for h in motors:
         k, c = data.hinge_stiffness[h, 2], data.hinge_damping[h, 2]
         act = data.hinge_actuator[h]
         f_act = float(actuator_forces[act]) if act >= 0 else 0.0
@@ -295,6 +295,7 @@ class Simulation:
         rows = [list(self.current_outputs.values())]
         states = [self.last.states.copy()] if record_states else []
         bar = _progress_bar(n_steps, "simulate") if progress else None
+        bar_done = 0
         try:
             for i in range(1, n_steps + 1):
                 self.step()
@@ -303,8 +304,9 @@ class Simulation:
                     rows.append(list(self.current_outputs.values()))
                     if record_states:
                         states.append(self.last.states.copy())
-                if bar is not None and i % 100 == 0:
-                    bar.update(100)
+                if bar is not None and (i % 100 == 0 or i == n_steps):
+                    bar.update(i - bar_done)
+                    bar_done = i
         finally:
             if bar is not None:
                 bar.close()

@@ -27,7 +27,8 @@ def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str,
 
 
 def _write(path: Path, text: str) -> Path:
-    path.write_text(text, encoding="utf-8")
+    # surrogateescape lets a test write bytes that are no UTF-8 (\udcff -> 0xff)
+    path.write_text(text, encoding="utf-8", errors="surrogateescape")
     return path
 
 
@@ -48,7 +49,9 @@ BAD_SIMULATE: list[tuple[list[str], dict[str, str], tuple[str, ...]]] = [
     (["--k-axial", "stiff"], {}, ("--k-axial", "invalid float value")),
     (["--c-axial", "-100"], {}, ("motor.c_axial", ">= 0")),
     (["--dt", "0"], {}, ("solver.dt", "> 0")),
-    (["--dt", "-1e-4"], {}, ("solver.dt", "> 0")),
+    # argparse takes "-1e-4" after a space for an option, so a negative exponent needs "="
+    (["--dt=-1e-4"], {}, ("solver.dt", "> 0")),
+    (["--dt", "-1e-4"], {}, ("--dt", "expected one argument")),
     (["--t-end", "0"], {}, ("solver.t_end", "> 0")),
     (["--t-end", "-1"], {}, ("solver.t_end", "> 0")),
     (["--dt", "0.01"], {}, ("solver.output_interval", "solver.dt")),
@@ -61,6 +64,9 @@ BAD_SIMULATE: list[tuple[list[str], dict[str, str], tuple[str, ...]]] = [
      ("unknown config section", "motors")),
     (["--config", "neg.toml"], {"neg.toml": "[motor]\nk_axial = -3.0\n"},
      ("motor.k_axial", ">= 0")),
+    (["--config", "bin.toml"], {"bin.toml": "\udcff\udcfe"},
+     ("cannot read config file", "bin.toml", "not UTF-8")),
+    (["--config", "."], {}, ("cannot read config file", "Is a directory")),
     (["--out", "no/such/folder/r.csv"], {}, ("--out", "does not exist")),
 ]
 
@@ -146,7 +152,8 @@ def test_static_base_force_carries_the_weight_of_the_free_bodies(
     layout = three_upu_layout(model)
     assert len(layout.free_bodies) == 7  # the platform and six motor halves
     weight = sum(b.mass for b in layout.free_bodies) * model.gravity.g
-    assert weight == pytest.approx((0.678098 + 6 * 0.122993) * 9.81, rel=1e-6)
+    # MODEL.md gives the masses to 6 decimals: 7 bodies of +-5e-7 kg each
+    assert weight == pytest.approx((0.678098 + 6 * 0.122993) * 9.81, abs=7 * 5e-7 * 9.81)
     # the force on the lower platform points down: the hinges press on it
     assert values["base_force_z"] == pytest.approx(-weight, rel=1e-6)
     assert abs(values["base_force_x"]) < 1e-6 * weight

@@ -1,0 +1,54 @@
+"""Atomic file output: complete files or none, never a half-written one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from isolator_tmm.io import atomic_output, write_csv, write_text_atomic
+
+
+def test_write_csv_writes_header_and_rows(tmp_path: Path) -> None:
+    path = tmp_path / "r.csv"
+    write_csv(path, ["time", "a"], [np.array([0.0, 0.5]), [1.25, -3e-7]])
+    assert path.read_text(encoding="utf-8") == "time,a\n0,1.25\n0.5,-3e-07\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["r.csv"]
+
+
+def test_write_csv_keeps_twelve_significant_digits(tmp_path: Path) -> None:
+    path = tmp_path / "r.csv"
+    values = np.array([0.0911738069175299, -0.000387390386408535])
+    write_csv(path, ["v"], [values])
+    assert np.loadtxt(path, skiprows=1) == pytest.approx(values, rel=1e-11)
+
+
+@pytest.mark.parametrize(("names", "columns"), [
+    (["a", "b"], [[1.0, 2.0]]),
+    (["a", "b"], [[1.0, 2.0], [1.0]]),
+], ids=["names vs columns", "column lengths"])
+def test_write_csv_refuses_mismatch_and_leaves_old_file(
+        tmp_path: Path, names: list[str], columns: list[list[float]]) -> None:
+    path = tmp_path / "r.csv"
+    path.write_text("old\n", encoding="utf-8")
+    with pytest.raises(ValueError, match="write_csv"):
+        write_csv(path, names, columns)
+    assert path.read_text(encoding="utf-8") == "old\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["r.csv"]
+
+
+def test_atomic_output_failure_leaves_no_file(tmp_path: Path) -> None:
+    path = tmp_path / "fig.png"
+    with pytest.raises(RuntimeError), atomic_output(path) as tmp:
+        tmp.write_bytes(b"half")
+        raise RuntimeError("renderer died")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_write_text_atomic_replaces_whole_file(tmp_path: Path) -> None:
+    path = tmp_path / "m.toml"
+    write_text_atomic(path, "a = 1\n" * 100)
+    write_text_atomic(path, "b = 2\n")
+    assert path.read_text(encoding="utf-8") == "b = 2\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["m.toml"]

@@ -1,0 +1,55 @@
+"""The README documents every config key and output, and its commands match CI."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from isolator_tmm import readme
+from isolator_tmm.layout import output_names
+from isolator_tmm.model import config_keys
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+SETUP = "python3 -m venv .venv && .venv/bin/pip install -e '.[test]'"
+
+
+def test_every_config_key_is_documented() -> None:
+    table = readme.section(README, "config-keys") or ""
+    missing = [key for key, *_ in config_keys() if f"| `{key}` |" not in table]
+    assert missing == [], f"README lacks config keys {missing}: python -m isolator_tmm.readme"
+
+
+def test_every_output_is_documented() -> None:
+    table = readme.section(README, "outputs") or ""
+    missing = [name for name in output_names(3) if f"| `{name}` |" not in table]
+    assert missing == []
+
+
+@pytest.mark.parametrize("name", sorted(readme.generated_sections()))
+def test_generated_tables_are_up_to_date(name: str) -> None:
+    assert readme.section(README, name) == readme.generated_sections()[name], (
+        "README is out of date: run python -m isolator_tmm.readme")
+
+
+def test_quick_start_commands_are_self_contained() -> None:
+    lines = README.splitlines()
+    assert (f"{SETUP} && .venv/bin/isolator-tmm simulate --out results.csv "
+            "--plot results.png") in lines
+    assert f"{SETUP} && .venv/bin/python -m pytest" in lines
+
+
+def test_ci_runs_the_readme_test_command() -> None:
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    assert "set -euo pipefail" in ci
+    assert "python3 -m venv .venv" in ci
+    assert any(line.startswith(".venv/bin/pip install") and "-e '.[test]'" in line
+               for line in ci)
+    assert ".venv/bin/ruff check ." in ci
+    assert ci[-1] == ".venv/bin/python -m pytest"
+
+
+@pytest.mark.parametrize("heading", ["## Validation", "## Benchmarks", "## Conventions"])
+def test_readme_has_its_sections(heading: str) -> None:
+    assert heading in README.splitlines()
