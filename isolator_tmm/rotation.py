@@ -16,7 +16,8 @@ Array = NDArray[np.float64]
 def skew(v: Array) -> Array:
     """Cross-product matrix: skew(a) @ b == cross(a, b) (paper eq. 11)."""
     return np.array(
-        [[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]], dtype=float
+        [[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]],
+        dtype=np.result_type(v, float),
     )
 
 

@@ -1,0 +1,32 @@
+"""Shared, expensive runs: each paper case is simulated once per test session."""
+
+from __future__ import annotations
+
+import pytest
+
+from isolator_tmm.model import IsolatorModel
+from isolator_tmm.simulation import SimulationResult, simulate
+
+# the paper's case and the variants of its stiffness and damping study (N/m, N s/m)
+PAPER_CASES = {"paper": (9830.0, 100.0), "stiff": (72500.0, 100.0),
+               "undamped_motor": (9830.0, 0.0)}
+
+
+def paper_model(case: str) -> IsolatorModel:
+    k, c = PAPER_CASES[case]
+    return IsolatorModel().with_motor(k_axial=k, c_axial=c).with_solver(dt=1e-4, t_end=1.0)
+
+
+_RUNS: dict[str, SimulationResult] = {}
+
+
+@pytest.fixture(scope="session")
+def tmm_run():  # type: ignore[no-untyped-def]
+    """Return a function case -> the DT-TMM result of that paper case, computed once."""
+
+    def get(case: str) -> SimulationResult:
+        if case not in _RUNS:
+            _RUNS[case] = simulate(paper_model(case))
+        return _RUNS[case]
+
+    return get

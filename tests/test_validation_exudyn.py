@@ -1,0 +1,43 @@
+"""DT-TMM against Exudyn, an independent multibody code (the paper's ADAMS check).
+
+Target (issue 2): after 20 ms of start-up ringing, the largest difference in every branch
+force and stroke, platform position and base force stays below 0.1 % of that signal's
+peak-to-peak, on the paper's case and on the variants of its stiffness and damping study.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import PAPER_CASES, paper_model
+
+from isolator_tmm.excitation import paper_base_motion
+from isolator_tmm.layout import three_upu_layout
+
+pytest.importorskip("exudyn")
+
+from isolator_tmm.validation.exudyn_model import simulate_exudyn  # noqa: E402
+
+
+def relative_differences(a: dict, b: dict, names: list[str], time: np.ndarray,
+                         t_start: float = 0.02) -> dict[str, float]:
+    """max |a - b| over t >= t_start, relative to the peak-to-peak of b there."""
+    mask = time >= t_start - 1e-12
+    return {n: float(np.max(np.abs(a[n][mask] - b[n][mask])) / np.ptp(b[n][mask]))
+            for n in names}
+
+
+@pytest.mark.parametrize("case", sorted(PAPER_CASES))
+def test_dt_tmm_agrees_with_exudyn(case: str, tmm_run) -> None:  # type: ignore[no-untyped-def]
+    model = paper_model(case)
+    ours = tmm_run(case)
+    theirs = simulate_exudyn(three_upu_layout(model), paper_base_motion(), t_end=1.0,
+                             dt=1e-4, output_interval=1e-3)
+    np.testing.assert_allclose(theirs["time"], ours.time, atol=1e-9)
+    names = [n for n in ours.names if n != "platform_rz"]
+    diff = relative_differences(ours.outputs, theirs, names, ours.time)
+    worst = max(diff, key=diff.get)
+    assert diff[worst] < 1e-3, f"{worst}: {diff[worst]:.2e} of peak-to-peak"
+    # the platform hardly turns about z (rad); compare it to the tilts instead
+    tilt = max(np.ptp(theirs["platform_rx"]), np.ptp(theirs["platform_ry"]))
+    assert np.max(np.abs(ours.outputs["platform_rz"] - theirs["platform_rz"])) < 1e-3 * tilt
