@@ -24,6 +24,15 @@ midpoint in the mid frame, and the opposite on I.
 Displacements are carried instead of absolute positions, and A - I instead of A, so that
 the 1e7 N/m hinges see their micrometre stretches without the round-off of 0.1 m
 coordinates (METHOD.md, Known pitfalls).
+
+Entry points: :func:`static_equilibrium` and :func:`simulate_newton_euler` for a Layout;
+:class:`FreeBodySystem`, :func:`solve_equilibrium`, :func:`rigid_initial_state`,
+:func:`integrate`, :func:`hinge_loads` and :func:`mechanical_energy` for any set of bodies
+and hinges.
+
+Accuracy and cost, paper case (eq. 22, t = 0..1 s, 1001 samples): at the default
+rtol = 1e-10 every output agrees with a run at rtol = 1e-12 to 1e-7 of its peak-to-peak
+(1.1e-6 at rtol = 1e-9); the run takes about 9 s (6 s at rtol = 1e-9) on a 2-core box.
 """
 
 from __future__ import annotations
@@ -45,13 +54,24 @@ ActuatorFunction = Callable[[float], ArrayLike]
 BASE = -1
 """Body index that stands for the prescribed base in hinge connectivity."""
 
-# Below this angle (rad) the SO(3) coefficients use their Taylor series: the closed forms
-# divide by theta and lose digits; the series' first omitted term is ~theta^6 < 1e-18.
-_SERIES_ANGLE = 1e-3
+# Below this angle (rad) the SO(3) coefficients use their Taylor series (see _SERIES).
+_SERIES_ANGLE = 0.05
 
-# Characteristic magnitudes of u (m), psi (rad), v (m/s), w (rad/s) that turn rtol into
-# the default absolute tolerances; they are the paper case's base amplitude and velocity.
-_STATE_SCALES = (1e-2, 1e-2, 1e-1, 1e-1)
+# Default absolute tolerances are rtol times these, for u (m), psi (rad), v (m/s) and
+# w (rad/s). The positions get the paper case's base amplitude. The velocities get far
+# looser values on purpose: the 1e5 N m/rad and 1e7 N/m hinges amplify the round-off of
+# the absolute positions (~1e-18 m, rad) into accelerations of ~1e-7 rad/s^2 on the
+# motor halves, so velocity tolerances near 1e-11 cannot be met and Radau's Newton
+# iteration stalls (measured: 7x the run time of the paper case at rtol = 1e-10).
+_STATE_SCALES = (1e-2, 1e-2, 1e2, 1e3)
+
+# Forward-difference steps of Radau's Jacobian for u (m), psi (rad), v (m/s), w (rad/s).
+# scipy's adaptive num_jac shrinks its steps on the stiff rows down to where round-off
+# swamps the columns of nearly-zero states (the platform's angles), which made Radau
+# refactor and reject steps nearly every step. Fixed steps are safe here: the force law
+# is nonlinear only on the scale of the geometry (cm, rad), so truncation is ~1e-8
+# relative, while the force changes (~1e-2 N) dwarf the round-off (~1e-11 N).
+_JACOBIAN_STEPS = (1e-9, 1e-9, 1e-6, 1e-6)
 
 
 # --------------------------------------------------------------------------------------
@@ -59,44 +79,110 @@ _STATE_SCALES = (1e-2, 1e-2, 1e-1, 1e-1)
 # --------------------------------------------------------------------------------------
 
 
+_EYE = np.eye(3)
+
+# v @ _SKEW_BASIS, reshaped to 3x3, is the cross-product matrix [v].
+_SKEW_BASIS = np.zeros((3, 9))
+_SKEW_BASIS[2, 1], _SKEW_BASIS[1, 2], _SKEW_BASIS[2, 3] = -1.0, 1.0, 1.0
+_SKEW_BASIS[0, 5], _SKEW_BASIS[1, 6], _SKEW_BASIS[0, 7] = -1.0, -1.0, 1.0
+
+# Taylor coefficients in t^2 (t = rotation angle), through t^8, of the scalar functions
+# sinc = sin t / t, a = (1 - cos t)/t^2, b = (t - sin t)/t^3 and
+# c = 1/t^2 - (1 + cos t)/(2 t sin t), one column each. With them exp(v) = I + sinc [v]
+# + a [v]^2, Jr(v) = I - a [v] + b [v]^2, Jr(v)^-1 = I + [v]/2 + c [v]^2 and
+# Jl(v)^-1 = I - [v]/2 + c [v]^2. Below _SERIES_ANGLE the first omitted term is < 1e-20;
+# the closed forms would cancel digits there.
+_SERIES = np.array([
+    [1.0, -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362880.0],
+    [0.5, -1.0 / 24.0, 1.0 / 720.0, -1.0 / 40320.0, 1.0 / 3628800.0],
+    [1.0 / 6.0, -1.0 / 120.0, 1.0 / 5040.0, -1.0 / 362880.0, 1.0 / 39916800.0],
+    [1.0 / 12.0, 1.0 / 720.0, 1.0 / 30240.0, 1.0 / 1209600.0, 1.0 / 47900160.0],
+]).T
+_POWERS = np.arange(5)
+
+
+def _coefficients(t2: Array) -> Array:
+    """(sinc, a, b, c) of squared rotation angles t2 (rad^2): shape t2.shape + (4,)."""
+    series = (t2[..., None] ** _POWERS) @ _SERIES
+    small = t2 < _SERIES_ANGLE**2
+    if small.all():
+        return series
+    t = np.sqrt(np.where(small, 1.0, t2))
+    sin_t = np.sin(t)
+    closed = np.stack([
+        sin_t / t,
+        2.0 * np.sin(0.5 * t) ** 2 / t**2,
+        (t - sin_t) / t**3,
+        (1.0 - 0.5 * t / np.tan(0.5 * t)) / t**2,
+    ], -1)
+    return np.where(small[..., None], series, closed)
+
+
 def _skew(v: Array) -> Array:
     """Cross-product matrices of vectors v (..., 3) -> (..., 3, 3)."""
-    z = np.zeros(v.shape[:-1])
-    x, y, w = v[..., 0], v[..., 1], v[..., 2]
-    return np.stack(
-        [np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2
-    )
+    return (v @ _SKEW_BASIS).reshape(v.shape + (3,))
 
 
-def _so3_coefficients(v: Array) -> tuple[Array, Array, Array, Array]:
-    """Scalar coefficients of the rotation vectors v (..., 3).
+def _skew_powers(v: Array) -> Array:
+    """[v]^0, [v]^1, [v]^2 of vectors v (..., 3), as (..., 3, 9): each row one matrix."""
+    s = _skew(v)
+    out = np.empty(v.shape[:-1] + (3, 9))
+    out[..., 0, :] = _EYE.reshape(9)
+    out[..., 1, :] = s.reshape(v.shape[:-1] + (9,))
+    out[..., 2, :] = (s @ s).reshape(v.shape[:-1] + (9,))
+    return out
 
-    Returns
-    -------
-    sinc, a, b, c : arrays of shape v.shape[:-1]
-        sin(t)/t, (1 - cos t)/t^2, (t - sin t)/t^3 and 1/t^2 - (1 + cos t)/(2 t sin t),
-        t = |v| in rad, so that exp(v) = I + sinc [v] + a [v]^2,
-        Jr(v) = I - a [v] + b [v]^2 and Jr(v)^-1 = I + [v]/2 + c [v]^2.
-    """
-    t = np.linalg.norm(v, axis=-1)
-    small = t < _SERIES_ANGLE
-    ts = np.where(small, 1.0, t)
-    t2 = t * t
-    sinc = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(ts) / ts)
-    a = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0,
-                 2.0 * np.sin(0.5 * ts) ** 2 / ts**2)
-    b = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0,
-                 (ts - np.sin(ts)) / ts**3)
-    c = np.where(small, 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0,
-                 (1.0 - 0.5 * ts / np.tan(0.5 * ts)) / ts**2)
-    return sinc, a, b, c
+
+def _body_matrices(psi: Array) -> tuple[Array, Array]:
+    """exp(psi) - I and Jl(psi)^-1 of rotation vectors psi (..., 3)."""
+    sinc, a, _, c = np.moveaxis(_coefficients(np.einsum("...i,...i->...", psi, psi)), -1, 0)
+    # rows: coefficients of [psi]^0, [psi]^1, [psi]^2
+    q = np.zeros(psi.shape[:-1] + (2, 3))
+    q[..., 0, 1], q[..., 0, 2] = sinc, a
+    q[..., 1, 0], q[..., 1, 1], q[..., 1, 2] = 1.0, -0.5, c
+    mats = (q @ _skew_powers(psi)).reshape(psi.shape[:-1] + (2, 3, 3))
+    return mats[..., 0, :, :], mats[..., 1, :, :]
+
+
+def _hinge_matrices(phi: Array) -> Array:
+    """Jr(phi)^-1, exp(phi/2) - I and Jr(phi/2) of rotation vectors phi: (..., 3, 3, 3)."""
+    t2 = np.einsum("...i,...i->...", phi, phi)
+    co = _coefficients(np.stack([t2, 0.25 * t2], -1))
+    c = co[..., 0, 3]
+    sinc_h, a_h, b_h = co[..., 1, 0], co[..., 1, 1], co[..., 1, 2]
+    # rows: coefficients of [phi]^0, [phi]^1, [phi]^2; [phi/2]^j = [phi]^j / 2^j
+    q = np.zeros(phi.shape[:-1] + (3, 3))
+    q[..., 0, 0], q[..., 0, 1], q[..., 0, 2] = 1.0, 0.5, c
+    q[..., 1, 1], q[..., 1, 2] = 0.5 * sinc_h, 0.25 * a_h
+    q[..., 2, 0], q[..., 2, 1], q[..., 2, 2] = 1.0, -0.5 * a_h, 0.25 * b_h
+    return (q @ _skew_powers(phi)).reshape(phi.shape[:-1] + (3, 3, 3))
 
 
 def _expm1_so3(v: Array) -> Array:
     """exp(v) - I for rotation vectors v (..., 3), accurate for small angles."""
-    sinc, a, _, _ = _so3_coefficients(v)
-    s = _skew(v)
-    return sinc[..., None, None] * s + a[..., None, None] * (s @ s)
+    return _body_matrices(v)[0]
+
+
+def _cross(a: Array, b: Array) -> Array:
+    """a x b over the last axis (np.cross costs several times as much on small arrays)."""
+    return _matvec(_skew(a), b)
+
+
+def _matvec(m: Array, v: Array) -> Array:
+    """m v for stacks of 3x3 matrices and 3-vectors."""
+    return (m @ v[..., None])[..., 0]
+
+
+def _tmatvec(m: Array, v: Array) -> Array:
+    """m^T v for stacks of 3x3 matrices and 3-vectors."""
+    return (v[..., None, :] @ m)[..., 0, :]
+
+
+# vec(e) @ _LOG_MAP = (axial vector of (e - e^T)/2, trace e), vec row-major.
+_LOG_MAP = np.zeros((9, 4))
+_LOG_MAP[[7, 2, 3], [0, 1, 2]] = 0.5
+_LOG_MAP[[5, 6, 1], [0, 1, 2]] = -0.5
+_LOG_MAP[[0, 4, 8], 3] = 1.0
 
 
 def _log_so3_from_expm1(e: Array) -> Array:
@@ -104,33 +190,37 @@ def _log_so3_from_expm1(e: Array) -> Array:
 
     Working from e = R - I instead of R keeps the small angles of the hinges exact.
     """
-    w = 0.5 * np.stack(
-        [e[..., 2, 1] - e[..., 1, 2], e[..., 0, 2] - e[..., 2, 0], e[..., 1, 0] - e[..., 0, 1]],
-        -1,
-    )
-    sin_t = np.linalg.norm(w, axis=-1)
-    cos_t = 1.0 + 0.5 * np.trace(e, axis1=-2, axis2=-1)
-    t = np.arctan2(sin_t, cos_t)
-    ratio = np.where(sin_t > 0.0, t / np.where(sin_t > 0.0, sin_t, 1.0), 1.0)
+    wt = e.reshape(e.shape[:-2] + (9,)) @ _LOG_MAP
+    w = wt[..., :3]
+    sin_t = np.sqrt(np.einsum("...i,...i->...", w, w))
+    # where sin_t = 0, w = 0 too and any finite ratio will do
+    ratio = np.arctan2(sin_t, 1.0 + 0.5 * wt[..., 3]) / np.maximum(sin_t, 1e-300)
     return ratio[..., None] * w
 
 
-def _cross(a: Array, b: Array) -> Array:
-    return np.cross(a, b)
+def euler_zyx_expm1(angles: ArrayLike) -> Array:
+    """A - I for A = Rz(theta_z) Ry(theta_y) Rx(theta_x), angles (theta_x, theta_y, theta_z).
 
-
-def _matvec(m: Array, v: Array) -> Array:
-    return np.einsum("...ij,...j->...i", m, v)
-
-
-def _tmatvec(m: Array, v: Array) -> Array:
-    return np.einsum("...ji,...j->...i", m, v)
+    Built from the elementary rotations minus identity (cos - 1 = -2 sin^2(x/2)), so that
+    small base rotations keep their digits.
+    """
+    angles = np.asarray(angles, dtype=float).reshape(3)
+    if not angles.any():
+        return np.zeros((3, 3))
+    e = []
+    for axis, angle in enumerate(angles):
+        i, j = (axis + 1) % 3, (axis + 2) % 3
+        m = np.zeros((3, 3))
+        m[i, i] = m[j, j] = -2.0 * np.sin(0.5 * angle) ** 2
+        m[j, i], m[i, j] = np.sin(angle), -np.sin(angle)
+        e.append(m)
+    ex, ey, ez = e
+    return ez + ey + ex + ez @ ey + ez @ ex + ey @ ex + ez @ ey @ ex
 
 
 def euler_zyx_matrix(angles: ArrayLike) -> Array:
     """A = Rz(theta_z) Ry(theta_y) Rx(theta_x) of angles (theta_x, theta_y, theta_z), rad."""
-    tx, ty, tz = np.asarray(angles, dtype=float)
-    return Rotation.from_euler("ZYX", [tz, ty, tx]).as_matrix()
+    return np.eye(3) + euler_zyx_expm1(angles)
 
 
 def euler_zyx_rates_to_omega(angles: ArrayLike, rates: ArrayLike) -> Array:
@@ -174,6 +264,10 @@ class FreeBodySystem:
     stiffness, damping : (h, 6) arrays, N/m, N m/rad; N s/m, N m s/rad.
     actuator : (h,) int array, actuator index along z_l, or -1.
     n_actuators : int
+    incidence_in, incidence_out : (n + 1, h) arrays, 1 where a hinge's input (output) is
+        that body; row n is the base. They gather hinge loads onto bodies in one matmul.
+    incidence : (n + 1, h) array, incidence_out - incidence_in.
+    frame_t : (h, 3, 3) array, the transposed R0.
     """
 
     mass: Array
@@ -190,6 +284,10 @@ class FreeBodySystem:
     damping: Array
     actuator: NDArray[np.int_]
     n_actuators: int
+    incidence_in: Array
+    incidence_out: Array
+    incidence: Array
+    frame_t: Array
 
     @property
     def n_bodies(self) -> int:
@@ -231,12 +329,19 @@ class FreeBodySystem:
                 raise ValueError(f"{name}: body indices must lie in -1..{len(bodies) - 1}")
         if np.any(hout == BASE):
             raise ValueError("outputs: the base can only be a hinge's input")
+        frame = np.array([h.frame for h in hinges], dtype=float).reshape(-1, 3, 3)
         actuator = np.array([h.actuator for h in hinges], dtype=int)
         if np.any(actuator >= n_actuators):
             raise ValueError(f"hinge actuator index >= n_actuators = {n_actuators}")
 
         def offset(idx: NDArray[np.int_]) -> Array:
             return pos - np.where((idx == BASE)[:, None], 0.0, com[np.maximum(idx, 0)])
+
+        def incidence(idx: NDArray[np.int_]) -> Array:
+            # BASE (-1) lands on the last row, as in numpy's negative indexing
+            g = np.zeros((len(bodies) + 1, len(hinges)))
+            g[idx, np.arange(len(hinges))] = 1.0
+            return g
 
         return cls(
             mass=np.array([b.mass for b in bodies], dtype=float),
@@ -248,11 +353,15 @@ class FreeBodySystem:
             hinge_out=hout,
             s_in=offset(hin),
             s_out=offset(hout),
-            frame=np.array([h.frame for h in hinges], dtype=float).reshape(-1, 3, 3),
+            frame=frame,
             stiffness=np.array([h.stiffness for h in hinges], dtype=float).reshape(-1, 6),
             damping=np.array([h.damping for h in hinges], dtype=float).reshape(-1, 6),
             actuator=actuator,
             n_actuators=int(n_actuators),
+            incidence_in=incidence(hin),
+            incidence_out=incidence(hout),
+            incidence=incidence(hout) - incidence(hin),
+            frame_t=np.swapaxes(frame, -1, -2).copy(),
         )
 
 
@@ -307,28 +416,53 @@ def system_from_layout(layout: Layout) -> LayoutSystem:
 
 @dataclass(frozen=True)
 class BaseState:
-    """Pose and velocity of the base frame: r (m), A - I, v (m/s), w (rad/s) inertial."""
+    """Pose and velocity of the base frame.
 
-    r: Array
+    Attributes
+    ----------
+    motion : (3, 3) array, rows r (m), v (m/s) and w (rad/s), inertial frame: position
+        and velocity of the base frame's origin and the base's angular velocity.
+    expm1 : (3, 3) array, A_base - I.
+    """
+
+    motion: Array
     expm1: Array
-    v: Array
-    w: Array
+
+    @property
+    def r(self) -> Array:
+        return self.motion[0]
+
+    @property
+    def v(self) -> Array:
+        return self.motion[1]
+
+    @property
+    def w(self) -> Array:
+        return self.motion[2]
 
     @classmethod
     def at(cls, base: BaseMotion, t: float, moving: bool = True) -> BaseState:
         """The base at time t (s); moving=False drops its velocity (static problems)."""
         pose = np.asarray(base.pose(t), dtype=float)
-        expm1 = euler_zyx_matrix(pose[3:]) - np.eye(3)
         if not moving:
-            return cls(pose[:3], expm1, np.zeros(3), np.zeros(3))
+            return cls.from_pose(pose)
         rate = np.asarray(base.velocity(t), dtype=float)
-        return cls(pose[:3], expm1, rate[:3], euler_zyx_rates_to_omega(pose[3:], rate[3:]))
+        omega = euler_zyx_rates_to_omega(pose[3:], rate[3:])
+        return cls(np.stack([pose[:3], rate[:3], omega]), euler_zyx_expm1(pose[3:]))
+
+    def at_rest(self) -> BaseState:
+        """The same pose with zero velocity."""
+        motion = np.zeros((3, 3))
+        motion[0] = self.r
+        return BaseState(motion, self.expm1)
 
     @classmethod
     def from_pose(cls, pose: ArrayLike) -> BaseState:
         """A base at rest at pose (x, y, z in m, theta_x, theta_y, theta_z in rad)."""
         p = np.asarray(pose, dtype=float).reshape(6)
-        return cls(p[:3], euler_zyx_matrix(p[3:]) - np.eye(3), np.zeros(3), np.zeros(3))
+        motion = np.zeros((3, 3))
+        motion[0] = p[:3]
+        return cls(motion, euler_zyx_expm1(p[3:]))
 
 
 @dataclass(frozen=True)
@@ -364,7 +498,8 @@ def _split_state(y: Array, n: int) -> tuple[Array, Array, Array, Array]:
 
 
 def hinge_loads(sys: FreeBodySystem, base: BaseState, y: Array,
-                actuator_forces: Array | None = None) -> HingeLoads:
+                actuator_forces: Array | None = None,
+                body_expm1: Array | None = None) -> HingeLoads:
     """Hinge kinematics and the loads they put on the bodies.
 
     Parameters
@@ -373,69 +508,60 @@ def hinge_loads(sys: FreeBodySystem, base: BaseState, y: Array,
     base : pose and velocity of the base.
     y : (k, 12 n) batch of states.
     actuator_forces : (n_actuators,) N, tension positive, or None for zero.
+    body_expm1 : (k, n, 3, 3) A - I of the bodies if already known, else None.
 
     Returns
     -------
     HingeLoads
     """
     k, n = y.shape[0], sys.n_bodies
-    u, psi, v, w = _split_state(y, n)
-    eye = np.eye(3)
-
-    # The base is appended as body n so that index -1 picks it up.
-    e_all = np.concatenate([_expm1_so3(psi), np.broadcast_to(base.expm1, (k, 1, 3, 3))], 1)
-    u_all = np.concatenate([u, np.broadcast_to(base.r, (k, 1, 3))], 1)
-    v_all = np.concatenate([v, np.broadcast_to(base.v, (k, 1, 3))], 1)
-    w_all = np.concatenate([w, np.broadcast_to(base.w, (k, 1, 3))], 1)
-    i_idx, o_idx = sys.hinge_in, sys.hinge_out
-    e_i, e_o = e_all[:, i_idx], e_all[:, o_idx]
-    a_i, a_o = eye + e_i, eye + e_o
-    w_i, w_o = w_all[:, i_idx], w_all[:, o_idx]
+    s = y.reshape(k, 4, n, 3)
+    # The base is appended as body n, so that index BASE = -1 picks it up.
+    ext = np.empty((k, 3, n + 1, 3))  # u, v, w
+    ext[:, 0, :n] = s[:, 0]
+    ext[:, 1:, :n] = s[:, 2:]
+    ext[:, :, n] = base.motion
+    e_all = np.empty((k, n + 1, 3, 3))
+    e_all[:, :n] = _expm1_so3(s[:, 1]) if body_expm1 is None else body_expm1
+    e_all[:, n] = base.expm1
+    x_i, x_o = ext[:, :, sys.hinge_in], ext[:, :, sys.hinge_out]
+    e_i, e_o = e_all[:, sys.hinge_in], e_all[:, sys.hinge_out]
+    e_it = np.swapaxes(e_i, -1, -2)
+    w_i, w_o = x_i[:, 2], x_o[:, 2]
 
     # Attachment points coincide at reference (c_ref + s equal for I and O), so the
     # stretch is a sum of small terms only.
-    lever_i, lever_o = _matvec(a_i, sys.s_in), _matvec(a_o, sys.s_out)
-    dr = u_all[:, o_idx] - u_all[:, i_idx] + _matvec(e_o, sys.s_out) - _matvec(e_i, sys.s_in)
-    dv = (v_all[:, o_idx] + _cross(w_o, lever_o)) - (v_all[:, i_idx] + _cross(w_i, lever_i))
+    es_i, es_o = _matvec(e_i, sys.s_in), _matvec(e_o, sys.s_out)
+    lever_i, lever_o = sys.s_in + es_i, sys.s_out + es_o
+    dr = (x_o[:, 0] - x_i[:, 0]) + (es_o - es_i)
+    dv = (x_o[:, 1] - x_i[:, 1]) + (_cross(w_o, lever_o) - _cross(w_i, lever_i))
 
+    # A_I^T A_O - I, kept as small entries.
     r0 = sys.frame
-    rel_world = np.swapaxes(e_i, -1, -2) + e_o + np.swapaxes(e_i, -1, -2) @ e_o
-    phi = _log_so3_from_expm1(np.swapaxes(r0, -1, -2) @ rel_world @ r0)
-    _, _, _, c_phi = _so3_coefficients(phi)
-    w_rel = _tmatvec(r0, _tmatvec(a_o, w_o - w_i))
-    phi_x_w = _cross(phi, w_rel)
-    phi_dot = w_rel + 0.5 * phi_x_w + c_phi[..., None] * _cross(phi, phi_x_w)
-
-    half = 0.5 * phi
-    _, a_h, b_h, _ = _so3_coefficients(half)
-    frame = a_i @ r0 @ (eye + _expm1_so3(half))
-    hdot = 0.5 * phi_dot
-    h_x_hdot = _cross(half, hdot)
-    jr_hdot = hdot - a_h[..., None] * h_x_hdot + b_h[..., None] * _cross(half, h_x_hdot)
-    w_frame = w_i + _matvec(frame, jr_hdot)
+    phi = _log_so3_from_expm1(sys.frame_t @ (e_it + e_o + e_it @ e_o) @ r0)
+    mats = _hinge_matrices(phi)
+    dw = w_o - w_i
+    phi_dot = _matvec(mats[..., 0, :, :], _tmatvec(r0, dw + _tmatvec(e_o, dw)))
+    frame = (r0 + e_i @ r0) @ (_EYE + mats[..., 1, :, :])
+    w_frame = w_i + _matvec(frame, _matvec(mats[..., 2, :, :], 0.5 * phi_dot))
 
     d = _tmatvec(frame, dr)
     d_dot = _tmatvec(frame, dv - _cross(w_frame, dr))
-    kt, kr = sys.stiffness[:, :3], sys.stiffness[:, 3:]
-    ct, cr = sys.damping[:, :3], sys.damping[:, 3:]
-    f = -(kt * d + ct * d_dot)
+    f = -(sys.stiffness[:, :3] * d + sys.damping[:, :3] * d_dot)
     if actuator_forces is not None and sys.n_actuators:
         fa = np.asarray(actuator_forces, dtype=float).reshape(sys.n_actuators)
         act = sys.actuator
         f[..., 2] -= np.where(act >= 0, fa[np.maximum(act, 0)], 0.0)
-    tau = -(kr * phi + cr * phi_dot)
+    tau = -(sys.stiffness[:, 3:] * phi + sys.damping[:, 3:] * phi_dot)
 
     force = _matvec(frame, f)
     moment = _matvec(frame, tau)
     # Both loads act at the midpoint r_M = r_Ipt + dr/2 = r_Opt - dr/2.
-    moment_o = moment + _cross(lever_o - 0.5 * dr, force)
-    moment_i = -moment - _cross(lever_i + 0.5 * dr, force)
-    body_force = np.zeros((k, n + 1, 3))
-    body_moment = np.zeros((k, n + 1, 3))
-    np.add.at(body_force, (slice(None), o_idx), force)
-    np.add.at(body_force, (slice(None), i_idx), -force)
-    np.add.at(body_moment, (slice(None), o_idx), moment_o)
-    np.add.at(body_moment, (slice(None), i_idx), moment_i)
+    skew_force = _skew(force)
+    moment_o = moment - _matvec(skew_force, lever_o - 0.5 * dr)
+    moment_i = moment - _matvec(skew_force, lever_i + 0.5 * dr)
+    body_force = sys.incidence @ force
+    body_moment = sys.incidence_out @ moment_o - sys.incidence_in @ moment_i
     return HingeLoads(d, d_dot, phi, phi_dot, f, tau, frame, body_force, body_moment)
 
 
@@ -444,18 +570,18 @@ def state_derivative(sys: FreeBodySystem, base: BaseState, y: Array,
     """Time derivative of a batch of states y (k, 12 n); same shape, SI units per second."""
     n = sys.n_bodies
     _, psi, v, w = _split_state(y, n)
-    loads = hinge_loads(sys, base, y, actuator_forces)
-    acc = loads.body_force[:, :n] / sys.mass[:, None] + sys.gravity
-    a = np.eye(3) + _expm1_so3(psi)
+    e, jl_inv = _body_matrices(psi)
+    loads = hinge_loads(sys, base, y, actuator_forces, e)
+    out = np.empty((y.shape[0], 4, n, 3))
+    out[:, 0] = v
+    # omega = Jl(psi) psi_dot for A = exp(psi)
+    out[:, 1] = _matvec(jl_inv, w)
+    out[:, 2] = loads.body_force[:, :n] / sys.mass[:, None] + sys.gravity
     # J = A J_ref A^T, applied and inverted through the body axes.
+    a = _EYE + e
     jw = _matvec(a, _matvec(sys.inertia, _tmatvec(a, w)))
     rhs = loads.body_moment[:, :n] - _cross(w, jw)
-    alpha = _matvec(a, _matvec(sys.inertia_inv, _tmatvec(a, rhs)))
-    # omega = Jl(psi) psi_dot for A = exp(psi); Jl^-1(psi) = I - [psi]/2 + c [psi]^2.
-    _, _, _, c_psi = _so3_coefficients(psi)
-    psi_x_w = _cross(psi, w)
-    psi_dot = w - 0.5 * psi_x_w + c_psi[..., None] * _cross(psi, psi_x_w)
-    out = np.stack([v, psi_dot, acc, alpha], 1)
+    out[:, 3] = _matvec(a, _matvec(sys.inertia_inv, _tmatvec(a, rhs)))
     return out.reshape(y.shape)
 
 
@@ -522,7 +648,7 @@ def solve_equilibrium(sys: FreeBodySystem, base: BaseState,
     (12 n,) state at rest: the equilibrium u, psi and zero velocities.
     """
     n = sys.n_bodies
-    base = BaseState(base.r, base.expm1, np.zeros(3), np.zeros(3))
+    base = base.at_rest()
     # Start from the base's rigid displacement of the reference configuration.
     a_base = np.eye(3) + base.expm1
     u0 = base.r + _matvec(base.expm1, sys.com)
@@ -596,18 +722,24 @@ def integrate(sys: FreeBodySystem, base: BaseMotion, t_eval: ArrayLike, y0: Arra
     if t.size == 1:
         return y0[None, :]
     tol = default_atol(sys, rtol) if atol is None else atol
+    steps = np.repeat(np.asarray(_JACOBIAN_STEPS), 3 * sys.n_bodies)
+
+    def loads_at(time: float) -> tuple[BaseState, Array | None]:
+        fa = None if actuator is None else actuator(time)
+        return BaseState.at(base, time), None if fa is None else np.asarray(fa, dtype=float)
 
     def fun(time: float, y: Array) -> Array:
-        b = BaseState.at(base, time)
-        fa = None if actuator is None else actuator(time)
-        fa = None if fa is None else np.asarray(fa, dtype=float)
-        # Radau's finite-difference Jacobian hands over all columns at once: (n, k).
-        batch = y.T if y.ndim == 2 else y[None, :]
-        dy = state_derivative(sys, b, batch, fa)
-        return dy.T if y.ndim == 2 else dy[0]
+        b, fa = loads_at(time)
+        return state_derivative(sys, b, y[None, :], fa)[0]
+
+    def jac(time: float, y: Array) -> Array:
+        # One batched call: the state itself and one forward step per column.
+        b, fa = loads_at(time)
+        dy = state_derivative(sys, b, np.vstack([y, y + np.diag(steps)]), fa)
+        return ((dy[1:] - dy[0]) / steps[:, None]).T
 
     sol = solve_ivp(fun, (t[0], t[-1]), y0, method="Radau", t_eval=t, rtol=rtol,
-                    atol=tol, vectorized=True)
+                    atol=tol, jac=jac)
     if sol.status != 0:
         raise RuntimeError(f"Newton-Euler integration failed: {sol.message}")
     return sol.y.T
@@ -652,7 +784,7 @@ def _actuator_vector(ls: LayoutSystem, values: ArrayLike | None) -> Array | None
     return v
 
 
-def static_equilibrium(layout: Layout, base_pose: ArrayLike = np.zeros(6),
+def static_equilibrium(layout: Layout, base_pose: ArrayLike = (0.0,) * 6,
                        actuator_forces: ArrayLike | None = None) -> dict[str, float]:
     """MODEL.md outputs at static equilibrium under gravity (damper terms zero).
 
@@ -690,7 +822,7 @@ def simulate_newton_euler(layout: Layout, base: BaseMotion, t_eval: ArrayLike,
     actuator : t (s) -> (branches,) actuator forces in N, tension positive; None = zero.
     rtol : Radau's relative tolerance.
     atol : Radau's absolute tolerance(s) on the state (u m, psi rad, v m/s, w rad/s);
-        None gives rtol times (1e-2, 1e-2, 1e-1, 1e-1).
+        None gives rtol times (1e-2, 1e-2, 1e2, 1e3).
 
     Returns
     -------
@@ -709,7 +841,7 @@ def simulate_newton_euler(layout: Layout, base: BaseMotion, t_eval: ArrayLike,
     ys = integrate(sys, base, t, y0, forces_at, rtol, atol)
     result: dict[str, Array] = {"time": t.copy()}
     columns: dict[str, list[float]] = {name: [] for name in output_names(ls.n_branches)}
-    for time, y in zip(t, ys):
+    for time, y in zip(t, ys, strict=True):
         row = layout_outputs(ls, BaseState.at(base, float(time)), y[None, :],
                              forces_at(float(time)))
         for name, value in row.items():
