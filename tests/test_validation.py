@@ -1,4 +1,8 @@
-"""DT-TMM against Exudyn, an independent multibody code (the paper's ADAMS check).
+"""DT-TMM against two independent solvers of the same model.
+
+- Exudyn, an independent multibody code (the role ADAMS plays in the paper);
+- the project's Newton-Euler reference in absolute coordinates, integrated by scipy's
+  Radau (validation/newton_euler.py, which shares no code with the DT-TMM).
 
 Target (issue 2): after 20 ms of start-up ringing, the largest difference in every branch
 force and stroke, platform position and base force stays below 0.1 % of that signal's
@@ -7,16 +11,30 @@ peak-to-peak, on the paper's case and on the variants of its stiffness and dampi
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 from conftest import PAPER_CASES, paper_model
 
 from isolator_tmm.excitation import paper_base_motion
 from isolator_tmm.layout import three_upu_layout
+from isolator_tmm.validation.newton_euler import simulate_newton_euler
 
-pytest.importorskip("exudyn")
 
-from isolator_tmm.validation.exudyn_model import simulate_exudyn  # noqa: E402
+def run_exudyn(model, time: np.ndarray) -> dict:  # type: ignore[no-untyped-def]
+    pytest.importorskip("exudyn")
+    from isolator_tmm.validation.exudyn_model import simulate_exudyn
+
+    return simulate_exudyn(three_upu_layout(model), paper_base_motion(), t_end=1.0,
+                           dt=1e-4, output_interval=1e-3)
+
+
+def run_newton_euler(model, time: np.ndarray) -> dict:  # type: ignore[no-untyped-def]
+    return simulate_newton_euler(three_upu_layout(model), paper_base_motion(), time)
+
+
+REFERENCES: dict[str, Callable] = {"exudyn": run_exudyn, "newton_euler": run_newton_euler}
 
 
 def relative_differences(a: dict, b: dict, names: list[str], time: np.ndarray,
@@ -27,17 +45,17 @@ def relative_differences(a: dict, b: dict, names: list[str], time: np.ndarray,
             for n in names}
 
 
+@pytest.mark.parametrize("reference", sorted(REFERENCES))
 @pytest.mark.parametrize("case", sorted(PAPER_CASES))
-def test_dt_tmm_agrees_with_exudyn(case: str, tmm_run) -> None:  # type: ignore[no-untyped-def]
-    model = paper_model(case)
+def test_dt_tmm_agrees_with_independent_solver(case: str, reference: str,
+                                               tmm_run) -> None:  # type: ignore[no-untyped-def]
     ours = tmm_run(case)
-    theirs = simulate_exudyn(three_upu_layout(model), paper_base_motion(), t_end=1.0,
-                             dt=1e-4, output_interval=1e-3)
+    theirs = REFERENCES[reference](paper_model(case), ours.time)
     np.testing.assert_allclose(theirs["time"], ours.time, atol=1e-9)
     names = [n for n in ours.names if n != "platform_rz"]
     diff = relative_differences(ours.outputs, theirs, names, ours.time)
     worst = max(diff, key=diff.get)
     assert diff[worst] < 1e-3, f"{worst}: {diff[worst]:.2e} of peak-to-peak"
-    # the platform hardly turns about z (rad); compare it to the tilts instead
+    # the platform hardly turns about z (rad): compare that with its tilts instead
     tilt = max(np.ptp(theirs["platform_rx"]), np.ptp(theirs["platform_ry"]))
     assert np.max(np.abs(ours.outputs["platform_rz"] - theirs["platform_rz"])) < 1e-3 * tilt
