@@ -16,7 +16,6 @@ from numpy.typing import NDArray
 
 from . import elements as el
 from .layout import Layout
-from .rotation import rotation_matrix
 
 Array = NDArray[np.float64]
 
@@ -174,7 +173,7 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
              ) -> PassResult:
     """One linearise - multiply - solve - recover pass of MS-DT-TMM."""
     n = data.n_branches
-    a_base = rotation_matrix(base_pose[3:])
+    bottom_poses = el.base_output_poses(base_pose, data.base_points)
     theta_base = base_pose[3:]
     hinge_lin: dict[int, el.HingeLinearisation] = {}
     body_lin: dict[int, el.BodyLinearisation] = {}
@@ -213,8 +212,7 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
         for u in mats[1:]:
             product = u @ product
         element_u.append(mats)
-        r_bottom = base_pose[:3] + a_base @ data.base_points[j]
-        known = np.concatenate([r_bottom, theta_base])
+        known = bottom_poses[j]
         bottoms.append(known)
         tops_e[13 * j:13 * j + 13] = product[:, 6:12]
         tops_c[13 * j:13 * j + 13] = product[:, 0:6] @ known + product[:, 12]

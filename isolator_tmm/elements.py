@@ -47,6 +47,25 @@ def state_vector(r: Array, theta: Array, m: Array, q: Array) -> Array:
     return np.concatenate([r, theta, m, q, [1.0]])
 
 
+# ---------------------------------------------------------------------------- base
+
+
+def base_output_poses(base_pose: Array, points: Array) -> Array:
+    """The base with prescribed motion: the pose of each of its outputs (n, 6).
+
+    The lower platform (paper component 1) is one input (the prescribed pose of its
+    frame, x, y, z in m and the paper's angles in rad) with an output per branch at
+    the reference points ``points`` (n, 3, base axes, m): r_k = r + A(theta) p_k,
+    theta_k = theta. Their moments and forces are the unknowns of the boundary
+    conditions (eq. 21); the transmitted force is minus the sum of those forces.
+    """
+    att = rotation_matrix(base_pose[3:])
+    poses = np.empty((points.shape[0], 6))
+    poses[:, :3] = base_pose[:3] + points @ att.T
+    poses[:, 3:] = base_pose[3:]
+    return poses
+
+
 # --------------------------------------------------------------------------- hinge
 
 

@@ -115,3 +115,26 @@ def constant_forces(values: ArrayLike) -> ActuatorForces:
     """Actuator forces that do not change with time, N (tension positive)."""
     v = np.asarray(values, dtype=float)
     return lambda t: v
+
+
+class SampledForces:
+    """Actuator forces from samples, linear between them, held after the last.
+
+    times: (n,) strictly increasing, s; forces: (n, branches), N (tension positive).
+    Linear interpolation keeps a force that jumps between two samples a ramp, not an
+    overshooting spline.
+    """
+
+    def __init__(self, times: ArrayLike, forces: ArrayLike) -> None:
+        t = np.asarray(times, dtype=float)
+        f = np.asarray(forces, dtype=float)
+        if t.ndim != 1 or t.size < 1 or np.any(np.diff(t) <= 0):
+            raise ValueError("times: need strictly increasing samples")
+        if f.ndim != 2 or f.shape[0] != t.size:
+            raise ValueError(f"forces: expected shape ({t.size}, branches), got {f.shape}")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(f))):
+            raise ValueError("times and forces must be finite")
+        self._t, self._f = t, f
+
+    def __call__(self, t: float) -> Array:
+        return np.array([np.interp(t, self._t, col) for col in self._f.T])

@@ -72,3 +72,37 @@ def test_body_on_hinge_matches_damped_oscillator(axis: int) -> None:
 def test_halving_dt_shrinks_error_four_fold(axis: int) -> None:
     ratio = oscillator_error(axis, 2e-4) / oscillator_error(axis, 1e-4)
     assert 3.6 < ratio < 4.4
+
+
+def test_static_sag_matches_hand_derived_vertical_stiffness() -> None:
+    """Platform sag under a small gravity against K_z of the legs, derived by hand.
+
+    Each leg is a rigid link pivoting in its two Hooke hinges (bending stiffness k_b
+    each) and stretching through three axial springs in series (two hinges, the motor).
+    For a vertical platform motion dz the leg stretches u_z dz and turns |u_r| dz / L:
+    K_z = n (k_ax u_z^2 + 2 k_b u_r^2 / L^2). Gravity's generalised force is that of the
+    platform plus one motor half per leg: the lower half's centre rises u_r^2 / 12 of
+    dz, the upper half's 1 - u_r^2 / 12. A small g keeps the preload's geometric
+    stiffness and the sag's non-linearity below 1e-5.
+    """
+    from dataclasses import replace
+
+    from isolator_tmm.layout import three_upu_layout
+    from isolator_tmm.model import Gravity
+    from isolator_tmm.simulation import static_equilibrium
+
+    g = 0.00981
+    model = replace(IsolatorModel(), gravity=Gravity(g=g))
+    geo, motor, hooke = model.geometry, model.motor, model.lower_hinge
+    r_b, r_p = geo.lower_side / math.sqrt(3), geo.upper_side / math.sqrt(3)
+    length = geo.branch_length
+    h0 = math.sqrt(length**2 - (r_b - r_p) ** 2)
+    u_z, u_r = h0 / length, (r_b - r_p) / length
+    k_ax = 1.0 / (2.0 / hooke.k_translation[2] + 1.0 / motor.k_axial)
+    k_b = hooke.k_rotation[0]
+    k_z = 3 * (k_ax * u_z**2 + 2 * k_b * u_r**2 / length**2)
+    layout = three_upu_layout(model)
+    half = layout.branches[0].bodies[0].mass
+    weight = (layout.platform.mass + 3 * half) * g
+    sag = h0 + 0.5 * geo.upper_thickness - static_equilibrium(model)["platform_z"]
+    assert sag == pytest.approx(weight / k_z, rel=1e-4)
