@@ -1,0 +1,382 @@
+"""Build ``Isolator3UPU.fmu``: an FMI 2.0 co-simulation FMU of the isolator (pythonfmu).
+
+The slave (``fmu_src/isolator3upu.py``) is a thin shell over :mod:`isolator_tmm`; the FMU
+carries a copy of the package modules the slave imports, so that a host needs only a Python
+with numpy and scipy (see ``docs/fmu.md``). pythonfmu writes a modelDescription without
+units and with an incomplete ModelStructure; :func:`fix_model_description` adds the
+UnitDefinitions, units, ranges and InitialUnknowns.
+
+pythonfmu is imported only inside :func:`build_fmu`, so the rest of the command line works
+without it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import hashlib
+import importlib.util
+import json
+import math
+import shutil
+import sys
+import tempfile
+import zipfile
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+from xml.etree import ElementTree as ET
+
+from .io import atomic_output
+
+MODEL_IDENTIFIER = "Isolator3UPU"
+FMU_FILE = f"{MODEL_IDENTIFIER}.fmu"
+SLAVE_STEM = "isolator3upu"
+PACKAGE = "isolator_tmm"
+#: third-party packages the bundled modules may import; anything else refuses the build
+ALLOWED_IMPORTS = frozenset({"numpy", "scipy", PACKAGE})
+
+#: FMI 2.0 BaseUnit exponents of every unit the variables use
+UNITS: dict[str, dict[str, int]] = {
+    "m": {"m": 1},
+    "rad": {"rad": 1},
+    "s": {"s": 1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "m/s": {"m": 1, "s": -1},
+    "rad/s": {"rad": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "rad/s2": {"rad": 1, "s": -2},
+    "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+}
+
+
+class FmuBuildError(RuntimeError):
+    """The FMU cannot be built; the message names the cause."""
+
+
+def default_slave_source() -> Path:
+    """``fmu_src/isolator3upu.py`` of the source checkout this package lives in."""
+    return Path(__file__).resolve().parents[1] / "fmu_src" / f"{SLAVE_STEM}.py"
+
+
+# ---------------------------------------------------------------------------- the bundle
+def _package_modules_of_slave(slave: Path) -> tuple[str, ...]:
+    """The slave's PACKAGE_MODULES tuple, read without importing the slave."""
+    tree = ast.parse(slave.read_text(encoding="utf-8"), filename=str(slave))
+    for node in tree.body:
+        target = node.targets[0] if isinstance(node, ast.Assign) else (
+            node.target if isinstance(node, ast.AnnAssign) else None)
+        if isinstance(target, ast.Name) and target.id == "PACKAGE_MODULES" and node.value:
+            return tuple(ast.literal_eval(node.value))
+    raise FmuBuildError(f"{slave}: no PACKAGE_MODULES tuple (the isolator_tmm modules it uses)")
+
+
+def _imports(path: Path) -> tuple[set[str], set[str]]:
+    """(package modules, other top-level packages) that a module imports anywhere in it."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    inner: set[str] = set()
+    outer: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                top, _, rest = alias.name.partition(".")
+                if top == PACKAGE and rest:
+                    inner.add(rest.split(".")[0])
+                else:
+                    outer.add(top)
+        elif isinstance(node, ast.ImportFrom):
+            module = node.module or ""
+            if node.level == 0 and module.split(".")[0] != PACKAGE:
+                outer.add(module.split(".")[0])
+                continue
+            if node.level > 1:
+                raise FmuBuildError(f"{path.name}: import from a parent package ({'.' * node.level}"
+                                    f"{module}) cannot be bundled")
+            sub = module.removeprefix(PACKAGE).lstrip(".") if node.level == 0 else module
+            if sub:
+                inner.add(sub.split(".")[0])
+            else:  # from . import elements
+                inner.update(alias.name for alias in node.names)
+    return inner, outer
+
+
+def bundle_modules(slave: Path | None = None, package_dir: Path | None = None) -> list[str]:
+    """Package modules the slave needs: its PACKAGE_MODULES and all they import, anywhere.
+
+    Function-level (lazy) imports count too, so that no code path of the bundled modules can
+    reach a module that is not in the FMU. Raises FmuBuildError if a bundled module imports a
+    package other than numpy, scipy and the standard library (matplotlib, exudyn, ...).
+
+    Returns
+    -------
+    module names relative to the package, ``__init__`` first, then sorted.
+    """
+    slave = default_slave_source() if slave is None else slave
+    package_dir = Path(__file__).resolve().parent if package_dir is None else package_dir
+    todo = list(_package_modules_of_slave(slave))
+    found: set[str] = set()
+    stdlib = set(sys.stdlib_module_names) | {"__future__"}
+    while todo:
+        name = todo.pop()
+        if name in found:
+            continue
+        path = package_dir / f"{name}.py"
+        if not path.is_file():
+            raise FmuBuildError(f"the slave needs {PACKAGE}.{name}, which is not a module file "
+                                f"in {package_dir} (subpackages are not bundled)")
+        found.add(name)
+        inner, outer = _imports(path)
+        foreign = sorted(outer - stdlib - ALLOWED_IMPORTS)
+        if foreign:
+            raise FmuBuildError(f"{PACKAGE}/{name}.py imports {', '.join(foreign)}: the FMU "
+                                f"may need only numpy and scipy besides the standard library")
+        todo += sorted(inner - found)
+    return ["__init__", *sorted(found - {"__init__"})]
+
+
+def _digest(slave: Path, package_dir: Path, modules: Iterable[str]) -> str:
+    h = hashlib.sha256(slave.read_bytes())
+    for name in modules:
+        h.update(name.encode())
+        h.update((package_dir / f"{name}.py").read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _load_slave(path: Path, name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise FmuBuildError(f"cannot load the slave {path}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _check_parameters(parameters: Mapping[str, Any], variables: Iterable[Any]) -> dict[str, Any]:
+    """Parameter start values for the FMU, checked against the slave's variable table."""
+    known = {v.name: v for v in variables if v.causality == "parameter"}
+    checked: dict[str, Any] = {}
+    for name, value in parameters.items():
+        var = known.get(name)
+        if var is None:
+            raise FmuBuildError(f"unknown FMU parameter {name!r} (known: {', '.join(known)})")
+        if var.kind == "boolean":
+            ok = isinstance(value, bool)
+        elif var.kind == "integer":
+            ok = isinstance(value, int) and not isinstance(value, bool)
+        else:
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and \
+                math.isfinite(value)
+        if not ok:
+            raise FmuBuildError(f"parameter {name} = {value!r}: must be a finite {var.kind}")
+        if var.kind != "boolean" and ((var.low is not None and value < var.low) or
+                                      (var.high is not None and value > var.high)):
+            raise FmuBuildError(f"parameter {name} = {value!r}: allowed range is "
+                                f"[{var.low}, {var.high}] {var.unit}".rstrip())
+        checked[name] = float(value) if var.kind == "real" else value
+    return checked
+
+
+# ------------------------------------------------------------------ modelDescription.xml
+def _fmi_number(value: float) -> str:
+    return f"{value:.17g}" if isinstance(value, float) else str(value)
+
+
+def fix_model_description(xml: bytes, variables: Iterable[Any]) -> bytes:
+    """pythonfmu's modelDescription with units, ranges and a complete ModelStructure.
+
+    Adds UnitDefinitions (FMI 2.0 BaseUnit exponents) and the ``unit``, ``min`` and ``max``
+    attributes of every variable in ``variables`` (the slave's VARIABLES), and lists every
+    output under ModelStructure/Outputs with no direct feedthrough (an output at a
+    communication point depends only on inputs set before the step that reached it) and under
+    InitialUnknowns (all outputs are calculated at initialisation, from inputs and parameters).
+
+    Raises
+    ------
+    FmuBuildError
+        If a variable of the table is missing from the XML or uses a unit not in UNITS.
+    """
+    table = {v.name: v for v in variables}
+    root = ET.fromstring(xml)
+    model_variables = root.find("ModelVariables")
+    if model_variables is None:
+        raise FmuBuildError("modelDescription.xml has no ModelVariables")
+    scalars = list(model_variables.findall("ScalarVariable"))
+    names = [sv.get("name") for sv in scalars]
+    missing = sorted(set(table) - set(names))
+    if missing:
+        raise FmuBuildError(f"modelDescription.xml lacks variables {', '.join(missing)}")
+    used: list[str] = []
+    for sv in scalars:
+        var = table.get(sv.get("name", ""))
+        if var is None:
+            continue
+        typed = sv[0]
+        if var.unit:
+            if var.unit not in UNITS:
+                raise FmuBuildError(f"variable {var.name}: unit {var.unit!r} not in UNITS")
+            typed.set("unit", var.unit)
+            if var.unit not in used:
+                used.append(var.unit)
+        for attribute, bound in (("min", var.low), ("max", var.high)):
+            if bound is not None and var.kind != "boolean":
+                typed.set(attribute, _fmi_number(float(bound) if var.kind == "real"
+                                                 else int(bound)))
+    units = ET.Element("UnitDefinitions")
+    for name in used:
+        unit = ET.SubElement(units, "Unit", name=name)
+        ET.SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
+    # the schema's order: CoSimulation, UnitDefinitions, ..., ModelVariables, ModelStructure
+    position = next(i for i, child in enumerate(root) if child.tag == "CoSimulation") + 1
+    root.insert(position, units)
+
+    structure = root.find("ModelStructure")
+    if structure is not None:
+        root.remove(structure)
+    structure = ET.SubElement(root, "ModelStructure")
+    outputs = [i + 1 for i, sv in enumerate(scalars) if sv.get("causality") == "output"]
+    if outputs:
+        node = ET.SubElement(structure, "Outputs")
+        for index in outputs:
+            ET.SubElement(node, "Unknown", index=str(index), dependencies="")
+        node = ET.SubElement(structure, "InitialUnknowns")
+        for index in outputs:
+            ET.SubElement(node, "Unknown", index=str(index))
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
+
+
+def _rewrite_fmu(source: Path, target: Path, variables: Iterable[Any]) -> None:
+    """Copy the FMU zip, compressed, with the fixed modelDescription.xml."""
+    with zipfile.ZipFile(source) as fmu_in, \
+            zipfile.ZipFile(target, "w", compression=zipfile.ZIP_DEFLATED) as fmu_out:
+        for info in fmu_in.infolist():
+            data = fmu_in.read(info.filename)
+            if info.filename == "modelDescription.xml":
+                data = fix_model_description(data, variables)
+            fmu_out.writestr(info.filename, data)
+
+
+# ----------------------------------------------------------------------------- the build
+def build_fmu(out_dir: Path, *, parameters: Mapping[str, Any] | None = None,
+              slave_source: Path | None = None) -> Path:
+    """Build ``Isolator3UPU.fmu`` in out_dir (created if missing) and return its path.
+
+    Parameters
+    ----------
+    out_dir : folder of the FMU; an existing FMU there is replaced atomically.
+    parameters : start values of FMU parameters baked into this FMU, by variable name
+        (e.g. ``{"k_axial": 72500.0}``, N/m); default the MODEL.md values.
+    slave_source : the slave script; default ``fmu_src/isolator3upu.py`` of the checkout.
+
+    Raises
+    ------
+    FmuBuildError
+        pythonfmu missing, slave not found, a bundled module with a foreign import, or a bad
+        parameter.
+    """
+    try:
+        from pythonfmu import FmuBuilder
+    except ImportError:
+        raise FmuBuildError("pythonfmu is not installed (pip install 'isolator-tmm[fmu]')"
+                            ) from None
+    slave = default_slave_source() if slave_source is None else Path(slave_source)
+    if not slave.is_file():
+        raise FmuBuildError(f"the FMU slave {slave} does not exist; build_fmu needs a source "
+                            f"checkout of isolator-tmm (fmu_src/ is not part of the wheel)")
+    package_dir = Path(__file__).resolve().parent
+    modules = bundle_modules(slave, package_dir)
+    # a digest in the module name keeps two different FMU files in one process apart:
+    # the runtime imports the slave by module name, and a name already imported wins
+    stem = f"{SLAVE_STEM}_{_digest(slave, package_dir, modules)}"
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path_before = list(sys.path)
+    prefixes = (stem, f"_{stem}")
+    # an FMU of the same digest may already run in this process: keep its modules aside
+    # so that the build neither replaces nor removes them
+    kept = {m: sys.modules.pop(m) for m in list(sys.modules) if m.startswith(prefixes)}
+    try:
+        with tempfile.TemporaryDirectory(prefix="isolator_fmu_") as tmp:
+            staging = Path(tmp) / "staging"
+            bundle = staging / PACKAGE
+            bundle.mkdir(parents=True)
+            for name in modules:
+                shutil.copy2(package_dir / f"{name}.py", bundle / f"{name}.py")
+            script = staging / f"{stem}.py"
+            shutil.copy2(slave, script)
+            project_files = [bundle]
+            slave_module = _load_slave(script, stem)
+            values = _check_parameters(parameters or {}, slave_module.VARIABLES)
+            if values:
+                defaults = staging / slave_module.DEFAULTS_FILE
+                defaults.write_text(json.dumps(values, indent=1), encoding="utf-8")
+                project_files.append(defaults)
+            built = FmuBuilder.build_FMU(
+                script, dest=Path(tmp) / "built", project_files=project_files,
+                canGetAndSetFMUstate=True, canSerializeFMUstate=False,
+                canHandleVariableCommunicationStepSize=True, canInterpolateInputs=False,
+                canBeInstantiatedOnlyOncePerProcess=False, needsExecutionTool=True)
+            target = out_dir / FMU_FILE
+            with atomic_output(target) as partial:
+                _rewrite_fmu(Path(built), partial, slave_module.VARIABLES)
+            return target
+    finally:
+        # pythonfmu imports the script from the staging folder and leaves it on sys.path:
+        # a later fmi2Instantiate in this process must import the FMU's own copy instead
+        sys.path[:] = path_before
+        for name in [m for m in sys.modules if m.startswith(prefixes)]:
+            del sys.modules[name]
+        sys.modules.update(kept)
+
+
+# -------------------------------------------------------------------------- documentation
+def variables_markdown(slave_source: Path | None = None) -> str:
+    """Markdown table of the FMU's variables (name, causality, unit, start, meaning).
+
+    Generated from the slave's VARIABLES, the same table the modelDescription comes from;
+    docs/fmu.md holds it between ``<!-- BEGIN fmu-variables -->`` and ``END`` markers.
+    """
+    slave = _load_slave(default_slave_source() if slave_source is None else slave_source,
+                        f"{SLAVE_STEM}_doc")
+    rows = ["| name | causality | unit | start | meaning |", "| --- | --- | --- | --- | --- |"]
+    for v in slave.VARIABLES:
+        start = "" if v.start is None else (str(v.start).lower() if isinstance(v.start, bool)
+                                            else f"{v.start:g}")
+        meaning = v.description.replace("|", "\\|")
+        rows.append(f"| `{v.name}` | {v.causality} | {v.unit or '-'} | {start} | {meaning} |")
+    return "\n".join(rows)
+
+
+# ------------------------------------------------------------------------- command line
+def add_build_fmu_command(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``build-fmu [--out DIR]`` to the subcommands of the isolator-tmm parser."""
+    parser = subparsers.add_parser(
+        "build-fmu", help="build Isolator3UPU.fmu, an FMI 2.0 co-simulation FMU",
+        description="Build Isolator3UPU.fmu (FMI 2.0 co-simulation, pythonfmu) with the "
+                    "isolator_tmm solver inside. A host needs Python 3.11+ with numpy and "
+                    "scipy; see docs/fmu.md.")
+    parser.add_argument("--out", metavar="DIR", type=Path, default=Path("."),
+                        help="folder to write Isolator3UPU.fmu to (default: .)")
+    parser.set_defaults(handler=run_build_fmu)
+    return parser
+
+
+def run_build_fmu(args: argparse.Namespace) -> int:
+    """The build-fmu command: refuses a missing folder (status 2), a failed build is 1."""
+    from .cli import EXIT_SOLVER, CliError
+
+    out = Path(args.out)
+    if not out.is_dir():
+        raise CliError(f"--out {out}: folder does not exist")
+    try:
+        path = build_fmu(out)
+    except FmuBuildError as exc:
+        raise CliError(f"cannot build the FMU: {exc}", EXIT_SOLVER) from None
+    except OSError as exc:
+        raise CliError(f"cannot write '{out / FMU_FILE}': {exc.strerror or exc}",
+                       EXIT_SOLVER) from None
+    print(f"wrote {path}")
+    return 0

@@ -1,0 +1,750 @@
+"""The FMU (Isolator3UPU.fmu): standards, agreement with the library, robustness.
+
+The FMU is built once per module into a temporary folder. Runs are short (10-50 ms of
+simulated time, dt = 2e-4 s where the comparison does not need the default) because every
+internal step costs the solver about 5 ms.
+
+Tolerances: where the FMU and the library see the *same* base curve (the one docs/fmu.md
+defines from the received values) they must agree to rounding. Rounding is not small here:
+the solver's boundary system couples 1e7 N/m hinges with 1e4 N/m motors, and a 1e-15
+relative change of the base input moves the outputs by 1e-10 to 6e-6 of their range within
+30 ms (most in the platform's angular rates), so "to rounding" is ROUNDING = 1e-4 of each
+output's range. Against the library's own smooth eq. 22 motion the FMU differs by what its
+cubic curve misses, see test_simulate_fmu_matches_library_on_paper_motion.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import inspect
+import math
+import os
+import subprocess
+import sys
+import textwrap
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+pytest.importorskip("pythonfmu")
+
+from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402
+from fmpy.fmi1 import FMICallException  # noqa: E402
+from fmpy.fmi2 import (  # noqa: E402
+    FMU2Slave,
+    defaultCallbacks,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+from fmpy.validation import validate_fmu  # noqa: E402
+
+from isolator_tmm.excitation import BaseMotion, paper_base_motion  # noqa: E402
+from isolator_tmm.fmu_build import (  # noqa: E402
+    FMU_FILE,
+    UNITS,
+    FmuBuildError,
+    add_build_fmu_command,
+    build_fmu,
+    bundle_modules,
+    default_slave_source,
+    run_build_fmu,
+)
+from isolator_tmm.layout import output_names  # noqa: E402
+from isolator_tmm.model import IsolatorModel  # noqa: E402
+from isolator_tmm.simulation import Simulation  # noqa: E402
+
+# the FMU runs the numpy backend; the library is compared on the same one where it has more
+BACKEND = {"backend": "numpy"} if "backend" in inspect.signature(Simulation).parameters else {}
+MODEL_OUTPUTS = output_names(3)
+POSE = ("x", "y", "z", "rx", "ry", "rz")
+BASE = tuple(f"base_{c}" for c in POSE)
+FORCES = ("actuator_force_1", "actuator_force_2", "actuator_force_3")
+RATES = tuple(f"platform_v{c}" for c in POSE)
+ACCELERATIONS = tuple(f"platform_a{c}" for c in POSE)
+ALL_OUTPUTS = (*MODEL_OUTPUTS, *RATES, *ACCELERATIONS)
+FMI_DISCARD = 2
+ROUNDING = 1e-4
+MOTION = paper_base_motion()
+
+
+def _slave_module() -> Any:
+    """The slave imported from fmu_src (unbundled: it then uses this checkout's package)."""
+    name = "isolator3upu_dev"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, default_slave_source())
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module   # dataclasses look their module up there
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+# ------------------------------------------------------------------------------ fixtures
+@pytest.fixture(scope="module")
+def fmu_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return build_fmu(tmp_path_factory.mktemp("fmu"))
+
+
+@pytest.fixture(scope="module")
+def description(fmu_path: Path) -> Any:
+    return read_model_description(str(fmu_path))
+
+
+@pytest.fixture(scope="module")
+def unzipped(fmu_path: Path, tmp_path_factory: pytest.TempPathFactory) -> str:
+    return extract(str(fmu_path), unzipdir=str(tmp_path_factory.mktemp("unzipped")))
+
+
+class Instance:
+    """One FMU instance driven through fmpy's FMI 2.0 wrapper, with its log captured."""
+
+    def __init__(self, unzipdir: str, description: Any, name: str = "iso") -> None:
+        self.refs = {v.name: v.valueReference for v in description.modelVariables}
+        self.types = {v.name: v.type for v in description.modelVariables}
+        self.messages: list[tuple[int, str]] = []
+        # kept as attributes: C holds pointers to the callbacks for the instance's lifetime
+        self._logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = self._logger
+        self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self._callbacks.freeMemory = defaultCallbacks.freeMemory
+        self.fmu = FMU2Slave(guid=description.guid, unzipDirectory=unzipdir,
+                             modelIdentifier=description.coSimulation.modelIdentifier,
+                             instanceName=name)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self.time = 0.0
+
+    def _log(self, env: Any, instance: bytes, status: int, category: bytes,
+             message: bytes) -> None:
+        self.messages.append((status, message.decode().replace("%%", "%")))
+
+    def set(self, **values: Any) -> None:
+        for name, value in values.items():
+            setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger,
+                      "Boolean": self.fmu.setBoolean}[self.types[name]]
+            setter([self.refs[name]], [value])
+
+    def init(self, t0: float = 0.0, **values: Any) -> None:
+        self.fmu.setupExperiment(startTime=t0)
+        self.fmu.enterInitializationMode()
+        self.set(**values)
+        self.fmu.exitInitializationMode()
+        self.time = t0
+
+    def get(self, names: Sequence[str] = ALL_OUTPUTS) -> list[float]:
+        return list(self.fmu.getReal([self.refs[n] for n in names]))
+
+    def step(self, h: float, t_next: float | None = None, **inputs: float) -> int:
+        """doStep from the current time; the FMI status (0 ok, 2 discard, ...).
+
+        t_next, if given, becomes the new time instead of time + h (a master's own clock).
+        """
+        self.set(**inputs)
+        try:
+            self.fmu.doStep(currentCommunicationPoint=self.time, communicationStepSize=h)
+        except FMICallException as exc:
+            return int(exc.status)
+        self.time = self.time + h if t_next is None else t_next
+        return 0
+
+    def start(self, **values: Any) -> None:
+        """Initialise at the paper motion's start pose (so its first step is no jump)."""
+        self.init(**{**dict(zip(BASE, MOTION.pose(0.0), strict=True)), **values})
+
+    def errors(self) -> list[str]:
+        return [m for status, m in self.messages if status >= 3]
+
+    def free(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+@pytest.fixture
+def instance(unzipped: str, description: Any) -> Iterator[Instance]:
+    inst = Instance(unzipped, description)
+    yield inst
+    inst.free()
+
+
+# ------------------------------------------------------------ the documented input curve
+class ReferenceCurve(BaseMotion):
+    """docs/fmu.md's curve through received values, written independently of the slave.
+
+    values[k] is the value received at node time times[k] (k = 0: at initialisation). The
+    cubic curve's slope at node k is the second-order backward difference over nodes k, k-1,
+    k-2, with the history before the start the parabola of the start value and rates.
+    """
+
+    def __init__(self, times: Sequence[float], values: np.ndarray, cubic: bool,
+                 rate: np.ndarray | None = None, rate2: np.ndarray | None = None) -> None:
+        self.t = np.asarray(times, dtype=float)
+        self.p = np.asarray(values, dtype=float)
+        width = self.p.shape[1]
+        self.rate = np.zeros(width) if rate is None else np.asarray(rate, dtype=float)
+        self.rate2 = np.zeros(width) if rate2 is None else np.asarray(rate2, dtype=float)
+        self.cubic = cubic
+        self.m = np.zeros_like(self.p)
+        self.m[0] = self.rate
+        for k in range(1, len(self.t)):
+            a = self.t[k] - self.t[k - 1]
+            if k >= 2:
+                b, p2 = self.t[k - 1] - self.t[k - 2], self.p[k - 2]
+            else:
+                b = a
+                p2 = self.p[0] - a * self.rate + 0.5 * a**2 * self.rate2
+            self.m[k] = (self.p[k] * (2 * a + b) / (a * (a + b))
+                         - self.p[k - 1] * (a + b) / (a * b) + p2 * a / (b * (a + b)))
+
+    def pose(self, t: float) -> np.ndarray:
+        k = int(np.clip(np.searchsorted(self.t, t) - 1, 0, len(self.t) - 2))
+        span = self.t[k + 1] - self.t[k]
+        s = min(max((t - self.t[k]) / span, 0.0), 1.0)
+        p0, p1 = self.p[k], self.p[k + 1]
+        if not self.cubic:
+            return p0 + s * (p1 - p0)
+        return ((2 * s**3 - 3 * s**2 + 1) * p0 + (s**3 - 2 * s**2 + s) * span * self.m[k]
+                + (-2 * s**3 + 3 * s**2) * p1 + (s**3 - s**2) * span * self.m[k + 1])
+
+    def velocity(self, t: float) -> np.ndarray:
+        return self.rate.copy()  # read by Simulation.reset at the start only
+
+    def acceleration(self, t: float) -> np.ndarray:
+        return self.rate2.copy()
+
+
+def _library(base: BaseMotion, n_comm: int, steps: Sequence[float | None], *,
+             actuator: Callable[[float], np.ndarray] | None = None,
+             dt: float = 1e-4, **motor: float) -> dict[str, np.ndarray]:
+    """The library run, sampled after each communication step of the given internal steps."""
+    model = IsolatorModel().with_solver(dt=dt)
+    if motor:
+        model = model.with_motor(**motor)
+    sim = Simulation(model, base, actuator, **BACKEND)
+    rows = [_outputs(sim)]
+    for _ in range(n_comm):
+        for size in steps:
+            sim.step(size)
+        rows.append(_outputs(sim))
+    return {n: np.array([r[i] for r in rows]) for i, n in enumerate(ALL_OUTPUTS)}
+
+
+def _outputs(sim: Simulation) -> list[float]:
+    return ([sim.current_outputs[n] for n in MODEL_OUTPUTS] + list(sim.state.platform[1])
+            + list(sim.state.platform[2]))
+
+
+def _table(times: np.ndarray, columns: dict[str, np.ndarray]) -> np.ndarray:
+    table = np.zeros(len(times), dtype=[("time", float)] + [(n, float) for n in columns])
+    table["time"] = times
+    for name, values in columns.items():
+        table[name] = values
+    return table
+
+
+def _paper_table(times: np.ndarray, shift: float = 0.0) -> np.ndarray:
+    poses = np.array([MOTION.pose(t + shift) for t in times])
+    return _table(times, {n: poses[:, i] for i, n in enumerate(BASE)})
+
+
+def _assert_close(fmu: Any, lib: dict[str, np.ndarray], names: Sequence[str],
+                  rel: float) -> None:
+    """Max difference at most rel times the library's range of each output (floor 1e-12)."""
+    for name in names:
+        a, b = np.asarray(fmu[name]), lib[name]
+        assert a.shape == b.shape, name
+        assert np.all(np.isfinite(a)), name
+        bound = rel * max(float(np.ptp(b)), 1e-12)
+        assert np.max(np.abs(a - b)) <= bound, (name, float(np.max(np.abs(a - b))), bound)
+
+
+# ----------------------------------------------------------------------------- standards
+def test_fmpy_validation_reports_no_problem(fmu_path: Path) -> None:
+    assert validate_fmu(str(fmu_path)) == []
+
+
+def test_every_variable_has_unit_description_and_structure(description: Any,
+                                                           fmu_path: Path) -> None:
+    variables = {v.name: v for v in description.modelVariables}
+    assert set(ALL_OUTPUTS) | set(BASE) | set(FORCES) <= set(variables)
+    for v in variables.values():
+        assert v.description, v.name
+        if v.type == "Real" and not v.name.startswith("newmark_"):
+            assert v.unit in UNITS, (v.name, v.unit)
+    assert {u.name for u in description.unitDefinitions} == {
+        v.unit for v in variables.values() if v.unit}
+    assert variables["k_axial"].unit == "N/m" and variables["c_axial"].unit == "N.s/m"
+    assert variables["dt"].unit == "s" and float(variables["dt"].start) == 1e-4
+    assert variables["platform_rx"].unit == "rad" and variables["base_force_z"].unit == "N"
+    outputs = [v for v in description.modelVariables if v.causality == "output"]
+    assert [u.variable for u in description.outputs] == outputs
+    assert [u.variable for u in description.initialUnknowns] == outputs
+    assert all(u.dependencies == [] for u in description.outputs)  # no direct feedthrough
+    experiment = description.defaultExperiment
+    assert (experiment.startTime, experiment.stopTime, experiment.stepSize) == (
+        "0.0", "1.0", "0.001")
+    cs = description.coSimulation
+    assert cs.canGetAndSetFMUstate and not cs.canSerializeFMUstate
+    info = fmpy.util.fmu_info(str(fmu_path), causalities=["input", "output", "parameter"])
+    for v in variables.values():
+        assert v.name in info
+    assert "N.s/m" in info and "rad/s2" in info
+
+
+def test_bundle_holds_only_what_the_slave_imports(fmu_path: Path) -> None:
+    modules = bundle_modules()
+    assert {"simulation", "model", "excitation", "assembly", "elements"} <= set(modules)
+    assert not {"plotting", "cli", "readme", "fmu_build"} & set(modules)
+    import zipfile
+
+    with zipfile.ZipFile(fmu_path) as fmu:
+        names = set(fmu.namelist())
+    bundled = {n.removeprefix("resources/isolator_tmm/").removesuffix(".py")
+               for n in names if n.startswith("resources/isolator_tmm/")}
+    assert bundled == set(modules)
+    assert not any("validation" in n or "plotting" in n for n in names)
+
+
+def test_bundle_refuses_a_module_with_a_foreign_import(tmp_path: Path) -> None:
+    package = tmp_path / "isolator_tmm"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "simulation.py").write_text("def f():\n    import matplotlib\n")
+    slave = tmp_path / "slave.py"
+    slave.write_text('PACKAGE_MODULES = ("simulation",)\n')
+    with pytest.raises(FmuBuildError, match="matplotlib"):
+        bundle_modules(slave, package)
+
+
+def test_fmu_runs_without_matplotlib_numba_or_isolator_tmm(fmu_path: Path,
+                                                         tmp_path: Path) -> None:
+    script = textwrap.dedent(f"""
+        import sys
+        sys.modules["matplotlib"] = None     # any import of it now fails
+        sys.modules["isolator_tmm"] = None   # only the FMU's own copy may run
+        sys.modules["numba"] = None          # the library's compiled backend is optional
+        import fmpy
+        r = fmpy.simulate_fmu({str(fmu_path)!r}, stop_time=0.002, output_interval=0.001)
+        assert abs(r["platform_z"][-1] - 0.0911) < 1e-3, r["platform_z"]
+        loaded = sorted(m for m in sys.modules if "isolator_tmm" in m and sys.modules[m])
+        assert loaded and all(m.startswith("_isolator3upu_") for m in loaded), loaded
+        assert not any(m.startswith(("matplotlib.", "numba.")) for m in sys.modules)
+        print("ok")
+    """)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stderr
+
+
+# -------------------------------------------------------------- agreement with the library
+def test_simulate_fmu_matches_library_on_paper_motion(fmu_path: Path) -> None:
+    """The paper's eq. 22 case through fmpy.simulate_fmu against Simulation directly.
+
+    The input table leads by one communication step (the value set before doStep(t, h) is
+    the pose at t + h, docs/fmu.md); its first row, doubled at t = 0 and preceded by one at
+    -h, makes fmpy set u(0) at initialisation and u(h) at the first step. With the start
+    velocity and acceleration of the motion as parameters, FMU and library then start from
+    the same state and see the same pose at every communication point. What remains is the
+    cubic curve between them: C1 but not C2, its acceleration misses the base's by about
+    h |u'''| / 3 = 0.18 m/s^2 (h = 1 ms). The stiff lower hinges pass that on to the base
+    force through the ~1.4 kg moving mass (~0.3 N) and to the velocities (~1e-4 m/s), hence
+    to the branch forces through their damping. Tolerances, as fractions of each output's
+    range over the run (measured in brackets): platform position 1e-6 (4e-7), strokes 1e-4
+    (2e-5), platform angles 1e-2 (5e-3; parasitic, 1e-5 rad), branch forces 5e-3 (2.3e-3),
+    base force 5e-2 (2e-2), platform velocity 5e-4 (9e-5), platform acceleration 3e-2
+    (9e-3). The rates of the angles carry the stiff hinges' kHz ringing, which the curve's
+    acceleration steps excite differently; the exact tests below compare them.
+    """
+    h, t_end = 1e-3, 0.05
+    times = np.arange(0.0, t_end + h / 2, h)
+    poses = np.array([MOTION.pose(0.0)] * 2 + [MOTION.pose(t + h) for t in times])
+    table = _table(np.concatenate([[-h, 0.0], times]),
+                   {n: poses[:, i] for i, n in enumerate(BASE)})
+    v0, a0 = MOTION.velocity(0.0), MOTION.acceleration(0.0)
+    start = {"dt": 2e-4, **{f"base_v{c}0": v0[i] for i, c in enumerate(POSE)},
+             **{f"base_a{c}0": a0[i] for i, c in enumerate(POSE)}}
+    result = simulate_fmu(str(fmu_path), stop_time=t_end, output_interval=h, input=table,
+                          start_values=start)
+    assert np.allclose(result["time"], times)
+    lib = _library(MOTION, len(times) - 1, [None] * 5, dt=2e-4)
+    for names, rel in ((MODEL_OUTPUTS[:3], 1e-6), (MODEL_OUTPUTS[6:9], 1e-4),
+                       (MODEL_OUTPUTS[3:6], 1e-2), (MODEL_OUTPUTS[9:12], 5e-3),
+                       (MODEL_OUTPUTS[12:], 5e-2), (RATES[:3], 5e-4),
+                       (ACCELERATIONS[:3], 3e-2)):
+        _assert_close(result, lib, names, rel)
+    for name in (*RATES[3:], *ACCELERATIONS[3:]):
+        assert np.all(np.isfinite(result[name]))
+
+
+def test_plain_input_table_is_the_documented_curve(fmu_path: Path) -> None:
+    """An ordinary table (u(t) set at t): the FMU equals the library on the curve of
+    docs/fmu.md through the received values, to ROUNDING. The curve lags the table by one
+    step and holds the first step (u(0) is received twice)."""
+    h, t_end = 1e-3, 0.03
+    times = np.arange(0.0, t_end + h / 2, h)
+    result = simulate_fmu(str(fmu_path), stop_time=t_end, output_interval=h,
+                          input=_paper_table(times), start_values={"dt": 2e-4})
+    received = np.array([MOTION.pose(0.0)] + [MOTION.pose(t) for t in times[:-1]])
+    lib = _library(ReferenceCurve(times, received, cubic=True), len(times) - 1, [None] * 5,
+                   dt=2e-4)
+    _assert_close(result, lib, ALL_OUTPUTS, ROUNDING)
+
+
+def test_linear_curve_and_a_step_that_is_no_multiple_of_dt(fmu_path: Path) -> None:
+    """interpolation = 1, h = 0.7 ms with dt = 0.2 ms (three steps, then 0.1 ms), and
+    actuator forces: again the library on the same curves, to ROUNDING."""
+    h, n = 7e-4, 30
+    times = np.arange(n + 1) * h
+    forces = np.column_stack([5.0 * np.sin(2 * np.pi * 20.0 * times), np.zeros(n + 1),
+                              -2.0 * np.ones(n + 1)])
+    columns = {**{n_: c for n_, c in zip(BASE, np.array([MOTION.pose(t) for t in times]).T,
+                                         strict=True)},
+               **{n_: forces[:, i] for i, n_ in enumerate(FORCES)}}
+    result = simulate_fmu(str(fmu_path), stop_time=times[-1], output_interval=h,
+                          input=_table(times, columns),
+                          start_values={"dt": 2e-4, "interpolation": 1})
+    received = np.array([MOTION.pose(0.0)] + [MOTION.pose(t) for t in times[:-1]])
+    base = ReferenceCurve(times, received, cubic=False)
+    force_curve = ReferenceCurve(times, np.vstack([forces[:1], forces[:-1]]), cubic=False)
+    lib = _library(base, n, [None, None, None, h - 3 * 2e-4], actuator=force_curve.pose,
+                   dt=2e-4)
+    _assert_close(result, lib, ALL_OUTPUTS, ROUNDING)
+
+
+def test_linear_curve_costs_force_accuracy(unzipped: str, description: Any) -> None:
+    """Why cubic is the default: a kink of the prescribed pose at every communication point
+    drives the lower bodies' accelerations at the Newmark rule's undamped 2-step period; the
+    pose stays right, the base force does not (docs/fmu.md). Fed one step ahead and started
+    with the motion's rates (as in the paper test), the cubic curve follows the library; at
+    dt = 1e-4 s (10 internal steps per communication step, so every sample sees the
+    oscillation with the same sign) the linear one is off by more than the whole signal."""
+    h = 1e-3
+    v0, a0 = MOTION.velocity(0.0), MOTION.acceleration(0.0)
+    rates = {**{f"base_v{c}0": v0[i] for i, c in enumerate(POSE)},
+             **{f"base_a{c}0": a0[i] for i, c in enumerate(POSE)}}
+    rows = {}
+    for mode in (3, 1):
+        inst = Instance(unzipped, description, name=f"interpolation{mode}")
+        inst.start(interpolation=mode, **rates)
+        out = []
+        for k in range(30):
+            pose = MOTION.pose((k + 1) * h)
+            assert inst.step(h, **dict(zip(BASE, pose, strict=True))) == 0
+            out.append(inst.get(["platform_z", "base_force_z"]))
+        rows[mode] = np.array(out)
+        inst.free()
+    assert np.max(np.abs(rows[1][:, 0] - rows[3][:, 0])) < 1e-5
+    assert np.max(np.abs(rows[1][:, 1] - rows[3][:, 1])) > 2 * np.ptp(rows[3][:, 1])
+
+
+# ---------------------------------------------------------------- an external co-simulator
+def test_libcosim_gives_the_same_outputs_as_fmpy(fmu_path: Path, unzipped: str,
+                                                 description: Any) -> None:
+    """libcosim (through libcosimpy) loads the Python FMU in this process and steps it from
+    its own worker thread; with the same inputs (override manipulator, set before each
+    step) and the same clock it gives exactly fmpy's outputs."""
+    cosim = pytest.importorskip("libcosimpy.CosimExecution")
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimManipulator import CosimManipulator
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    log_output_level(CosimLogLevel.WARNING)
+    h, n, dt = 1e-3, 15, 2e-4
+    refs = {v.name: v.valueReference for v in description.modelVariables}
+    out_refs = [refs[n_] for n_ in ALL_OUTPUTS]
+
+    execution = cosim.CosimExecution.from_step_size(int(round(h * 1e9)))
+    index = execution.add_local_slave(CosimLocalSlave(fmu_path=str(fmu_path),
+                                                      instance_name="isolator"))
+    override = CosimManipulator.create_override()
+    execution.add_manipulator(override)
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    execution.real_initial_value(index, refs["dt"], dt)
+    for name, value in zip(BASE, MOTION.pose(0.0), strict=True):
+        execution.real_initial_value(index, refs[name], float(value))
+    via_cosim = []
+    for k in range(n):
+        override.slave_real_values(index, [refs[b] for b in BASE],
+                                   [float(v) for v in MOTION.pose(k * h)])
+        assert execution.step()
+        via_cosim.append(observer.last_real_values(index, out_refs))
+
+    # libcosim counts time in integer nanoseconds: t_k = k ns / 1e9 and h_k = t_k+1 - t_k,
+    # which differ from k * h by rounding; fmpy is given the same clock
+    clock = [k * int(round(h * 1e9)) / 1e9 for k in range(n + 1)]
+    inst = Instance(unzipped, description, name="fmpy")
+    try:
+        inst.init(dt=dt, **dict(zip(BASE, MOTION.pose(0.0), strict=True)))
+        via_fmpy = []
+        for k in range(n):
+            inputs = dict(zip(BASE, MOTION.pose(k * h), strict=True))
+            assert inst.step(clock[k + 1] - clock[k], clock[k + 1], **inputs) == 0
+            via_fmpy.append(inst.get())
+    finally:
+        inst.free()
+    np.testing.assert_array_equal(np.array(via_cosim), np.array(via_fmpy))
+
+
+# ------------------------------------------------------------------ instances and files
+def _run(inst: Instance, n: int = 8, h: float = 1e-3) -> np.ndarray:
+    out = []
+    for k in range(n):
+        assert inst.step(h, **dict(zip(BASE, MOTION.pose(k * h), strict=True))) == 0
+        out.append(inst.get())
+    return np.array(out)
+
+
+def test_two_instances_do_not_interfere(unzipped: str, description: Any) -> None:
+    solo = {}
+    for k in (9830.0, 72500.0):
+        inst = Instance(unzipped, description, name=f"solo{k}")
+        inst.start(dt=2e-4, k_axial=k)
+        solo[k] = _run(inst)
+        inst.free()
+    a = Instance(unzipped, description, name="a")
+    b = Instance(unzipped, description, name="b")
+    a.start(dt=2e-4, k_axial=9830.0)
+    b.start(dt=2e-4, k_axial=72500.0)
+    rows: dict[str, list[list[float]]] = {"a": [], "b": []}
+    for k in range(8):
+        for name, inst in (("a", a), ("b", b)):
+            assert inst.step(1e-3, **dict(zip(BASE, MOTION.pose(k * 1e-3), strict=True))) == 0
+            rows[name].append(inst.get())
+    a.free()
+    b.free()
+    np.testing.assert_array_equal(np.array(rows["a"]), solo[9830.0])
+    np.testing.assert_array_equal(np.array(rows["b"]), solo[72500.0])
+    assert not np.allclose(solo[9830.0], solo[72500.0])
+
+
+def test_two_different_fmu_files_do_not_interfere(fmu_path: Path, unzipped: str,
+                                                  description: Any, tmp_path: Path) -> None:
+    """A second FMU from other slave code and with k_axial = 72500 N/m built in: both load
+    in one process, each with its own slave module and package copy."""
+    variant = tmp_path / "isolator3upu.py"
+    variant.write_text(default_slave_source().read_text().replace(
+        'author = "isolator-tmm"', 'author = "isolator-tmm (variant)"'))
+    other = build_fmu(tmp_path / "other", parameters={"k_axial": 72500.0},
+                      slave_source=variant)
+    other_description = read_model_description(str(other))
+    starts = {v.name: v.start for v in other_description.modelVariables}
+    assert float(starts["k_axial"]) == 72500.0 and other_description.author.endswith("(variant)")
+    other_dir = extract(str(other), unzipdir=str(tmp_path / "other_unzipped"))
+
+    a = Instance(unzipped, description, name="a")
+    b = Instance(other_dir, other_description, name="b")
+    a.start(dt=2e-4)
+    b.start(dt=2e-4)
+    rows: dict[str, list[list[float]]] = {"a": [], "b": []}
+    for k in range(8):
+        for name, inst in (("a", a), ("b", b)):
+            assert inst.step(1e-3, **dict(zip(BASE, MOTION.pose(k * 1e-3), strict=True))) == 0
+            rows[name].append(inst.get())
+    a.free()
+    b.free()
+    slaves = {m for m in sys.modules if m.startswith("isolator3upu_")}
+    assert len(slaves) >= 2, slaves
+    for name, k in (("a", 9830.0), ("b", 72500.0)):
+        solo = Instance(unzipped, description, name=f"solo{name}")
+        solo.start(dt=2e-4, k_axial=k)
+        np.testing.assert_array_equal(np.array(rows[name]), _run(solo))
+        solo.free()
+
+
+def test_reset_reproduces_the_run_and_parameters_take_effect(instance: Instance) -> None:
+    instance.start(dt=2e-4)
+    first = _run(instance)
+    instance.fmu.reset()
+    instance.start(dt=2e-4)
+    np.testing.assert_array_equal(_run(instance), first)
+    instance.fmu.reset()
+    instance.start(dt=2e-4, k_axial=72500.0, c_axial=0.0, gravity_enabled=False)
+    # no gravity: the static start carries no weight, the springs are unstretched
+    assert max(abs(v) for v in instance.get(["base_force_z", "branch1_stroke"])) < 1e-9
+    stiff = _run(instance)
+    stroke = list(ALL_OUTPUTS).index("branch1_stroke")
+    assert np.max(np.abs(stiff[:, stroke] - first[:, stroke])) > 0.1 * np.ptp(first[:, stroke])
+
+
+# ------------------------------------------------------------------------------ FMU state
+def test_fmu_state_restores_the_whole_solver_state(instance: Instance) -> None:
+    h = 1e-3
+    instance.start(dt=2e-4)
+    _run(instance, n=4)
+    saved = instance.fmu.getFMUstate()
+    t_saved = instance.time
+
+    def drive() -> np.ndarray:
+        out = []
+        for k in range(4, 9):
+            assert instance.step(h, **dict(zip(BASE, MOTION.pose(k * h), strict=True))) == 0
+            out.append(instance.get())
+        return np.array(out)
+
+    first = drive()
+    for _ in range(2):   # the same state, restored twice
+        instance.fmu.setFMUstate(saved)
+        instance.time = t_saved
+        np.testing.assert_array_equal(drive(), first)
+    # a state taken before an error brings a failed instance back
+    instance.fmu.setFMUstate(saved)
+    instance.time = t_saved
+    assert instance.step(h, base_x=math.nan) == FMI_DISCARD
+    instance.fmu.setFMUstate(saved)
+    instance.time = t_saved
+    np.testing.assert_array_equal(drive(), first)
+    instance.fmu.freeFMUstate(saved)
+
+
+# ------------------------------------------------------------------------------ bad input
+def _assert_refused(inst: Instance, status: int, *needles: str) -> None:
+    assert status == FMI_DISCARD
+    text = " ".join(inst.errors())
+    for needle in needles:
+        assert needle in text, (needle, inst.errors())
+    assert all(math.isfinite(v) for v in inst.get())
+    # and the instance stays stopped, saying why
+    count = len(inst.errors())
+    assert inst.step(1e-3) == FMI_DISCARD
+    assert len(inst.errors()) > count and needles[0] in inst.errors()[-1]
+
+
+@pytest.mark.parametrize(("name", "value"), [("base_x", math.nan), ("actuator_force_2",
+                                                                    math.inf)])
+def test_non_finite_input_is_refused(instance: Instance, name: str, value: float) -> None:
+    instance.init(dt=2e-4)
+    assert instance.step(1e-3) == 0
+    before = instance.get()
+    status = instance.step(1e-3, **{name: value})
+    assert instance.get() == before   # the last good values, not NaN
+    _assert_refused(instance, status, name, "non-finite input")
+
+
+@pytest.mark.parametrize("h", [0.0, -1e-3])
+def test_non_positive_step_is_refused(instance: Instance, h: float) -> None:
+    instance.init(dt=2e-4)
+    _assert_refused(instance, instance.step(h), "step size", "must be > 0")
+
+
+def test_diverging_motion_is_refused(instance: Instance) -> None:
+    instance.init(dt=2e-4)
+    _assert_refused(instance, instance.step(1e-3, base_z=1.0), "solver failed",
+                    "left the workspace")
+
+
+@pytest.mark.parametrize(("values", "needle"), [
+    ({"k_axial": -5.0}, "parameter k_axial"),
+    ({"dt": 0.0}, "parameter dt"),
+    ({"newmark_iterations": 0}, "parameter newmark_iterations"),
+    ({"newmark_beta": 0.1}, "parameter newmark_beta"),
+    ({"interpolation": 2}, "interpolation"),
+    ({"base_vx0": math.nan}, "base_vx0"),
+    ({"base_y": math.inf}, "base_y"),
+])
+def test_bad_parameter_fails_initialisation(instance: Instance, values: dict[str, Any],
+                                            needle: str) -> None:
+    instance.init(**values)
+    assert any(needle in m and "initialisation failed" in m for m in instance.errors())
+    _assert_refused(instance, instance.step(1e-3), needle)
+
+
+def test_fixed_parameter_after_initialisation_stops_the_fmu(instance: Instance) -> None:
+    instance.init(dt=2e-4)
+    instance.set(dt=2e-4)            # the same value again: harmless
+    assert instance.step(1e-3) == 0
+    instance.set(k_axial=1000.0)
+    _assert_refused(instance, instance.step(1e-3), "parameter k_axial is fixed")
+
+
+def test_step_at_the_wrong_time_is_refused(instance: Instance) -> None:
+    instance.init(dt=2e-4)
+    instance.time = 0.5
+    _assert_refused(instance, instance.step(1e-3), "the FMU is at t = 0")
+
+
+def test_unknown_value_reference_does_not_crash(instance: Instance) -> None:
+    instance.init(dt=2e-4)
+    values = instance.fmu.getReal([10_000])
+    assert len(values) == 1
+    _assert_refused(instance, instance.step(1e-3), "value references [10000]")
+
+
+def test_simulate_fmu_stops_at_the_failed_step_and_logs_why(fmu_path: Path) -> None:
+    """fmpy ends a run at an fmi2Discard (the result stops early); the message says why."""
+    messages: list[str] = []
+
+    def logger(env: Any, instance: bytes, status: int, category: bytes,
+               message: bytes) -> None:
+        messages.append(message.decode())
+
+    times = np.arange(0.0, 0.0105, 1e-3)
+    table = _paper_table(times)
+    table["base_z"][5:] = math.nan
+    result = simulate_fmu(str(fmu_path), stop_time=0.01, output_interval=1e-3, input=table,
+                          start_values={"dt": 2e-4}, debug_logging=True, logger=logger)
+    assert result["time"][-1] < 0.01 - 1e-9
+    assert all(np.all(np.isfinite(result[n])) for n in MODEL_OUTPUTS)
+    assert any("non-finite input" in m and "base_z = nan" in m for m in messages)
+
+
+# --------------------------------------------------------------------- slave internals
+def test_internal_steps_cover_the_communication_step() -> None:
+    steps = _slave_module().internal_steps
+    assert steps(1e-3, 1e-4) == [None] * 10
+    assert steps(7e-4, 2e-4)[:3] == [None] * 3
+    assert steps(7e-4, 2e-4)[3] == pytest.approx(1e-4, rel=1e-9)
+    assert steps(5e-5, 1e-4) == [5e-5]
+    assert steps(0.3, 0.1) == [None] * 3
+
+
+def test_cubic_curve_is_c1_and_exact_on_parabolas() -> None:
+    curve_type = _slave_module().InputCurve
+    f = lambda t: np.array([1.0 + 2.0 * t - 3.0 * t**2])  # noqa: E731
+    curve = curve_type(0.0, f(0.0), np.array([2.0]), np.array([-6.0]), cubic=True)
+    for t_end in (0.1, 0.25, 0.3, 0.42):
+        slope_before = curve.evaluate(curve.t_b, 1)
+        curve.advance(t_end, f(t_end))
+        assert curve.evaluate(curve.t_a, 1) == pytest.approx(slope_before)
+        for s in (0.0, 0.3, 0.77, 1.0):
+            t = curve.t_a + s * (curve.t_b - curve.t_a)
+            assert curve.evaluate(t, 0) == pytest.approx(f(t), abs=1e-12)
+
+
+# --------------------------------------------------------------------------- command line
+def test_build_fmu_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from isolator_tmm.cli import CliError
+
+    parser = argparse.ArgumentParser()
+    add_build_fmu_command(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["build-fmu", "--out", str(tmp_path)])
+    assert args.handler(args) == 0
+    assert (tmp_path / FMU_FILE).is_file()
+    assert f"wrote {tmp_path / FMU_FILE}" in capsys.readouterr().out
+    with pytest.raises(CliError, match="does not exist"):
+        run_build_fmu(parser.parse_args(["build-fmu", "--out", str(tmp_path / "missing")]))
+
+
+# ------------------------------------------------------------------------ documentation
+def test_documented_variable_table_is_up_to_date() -> None:
+    """docs/fmu.md (and the README, once the section is pasted there) show the table the
+    modelDescription is made from: regenerate with fmu_build.variables_markdown()."""
+    from isolator_tmm import readme
+    from isolator_tmm.fmu_build import variables_markdown
+
+    root = Path(__file__).resolve().parents[1]
+    table = variables_markdown()
+    found = 0
+    for path in (root / "docs" / "fmu.md", root / "README.md"):
+        text = path.read_text(encoding="utf-8") if path.is_file() else ""
+        documented = readme.section(text, "fmu-variables")
+        if documented is not None:
+            found += 1
+            assert documented == table, f"{path.name} is out of date"
+    assert found >= 1
