@@ -1,4 +1,5 @@
-"""The command line: ``isolator-tmm simulate`` and ``isolator-tmm static``.
+"""The command line: ``isolator-tmm simulate``, ``static``, ``modes``, ``frf``, ``sweep``,
+``calibrate`` and ``build-fmu``.
 
 Every failure the user can cause (a bad option, value or config file) ends as one line on
 stderr and exit status 2, with no traceback and no output file left behind; a solver that
@@ -9,20 +10,27 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 import numpy as np
 
 from . import __version__
 from .excitation import paper_base_motion
+from .fmu_build import add_build_fmu_command
 from .io import write_csv
 from .layout import output_names
 from .model import IsolatorModel, ModelError, load_model
 from .outputs import output_unit
+
+if TYPE_CHECKING:
+    from .frequency import FrequencyResponse
+    from .linear import Mode
+    from .shaker import SweepRecord
 
 PROG = "isolator-tmm"
 EXIT_SOLVER = 1
@@ -87,7 +95,360 @@ def build_parser() -> argparse.ArgumentParser:
     static.add_argument("--json", action="store_true",
                         help="print one JSON object keyed by the output names")
     static.set_defaults(handler=run_static)
+    _add_frequency_commands(commands, model_options)
+    add_build_fmu_command(commands)
     return parser
+
+
+# ------------------------------------------------------------ frequency analysis
+
+# linear.BASE_INPUTS, spelled out so that --help and refused input answer without
+# importing the solver (a test keeps the two equal)
+BASE_AXES = ("base_x", "base_y", "base_z", "base_rx", "base_ry", "base_rz")
+# A sweep of more steps than this runs for minutes to hours (0.1 ms a step compiled,
+# 5 ms on the numpy backend): refuse it before starting rather than after.
+_MAX_SWEEP_STEPS = 2e6
+
+
+def _number(kind: type, low: float, low_open: bool, what: str) -> Callable[[str], float]:
+    """An argparse type: a finite number of kind above low (strictly when low_open)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}, got '{text}'") from None
+        ok = math.isfinite(value) and (value > low if low_open else value >= low)
+        if not ok:
+            raise argparse.ArgumentTypeError(f"must be {what}, got '{text}'")
+        return value
+
+    return parse
+
+
+_POSITIVE = _number(float, 0.0, True, "a positive finite number")
+
+
+def _add_frequency_commands(commands: argparse._SubParsersAction,
+                            model_options: argparse.ArgumentParser) -> None:
+    """The modes, frf, sweep and calibrate subcommands."""
+    modes = commands.add_parser(
+        "modes", parents=[model_options],
+        help="print the natural frequencies and damping ratios of the linearised model",
+        description="Eigenvalues of the isolator linearised about its static equilibrium "
+                    "(frequency-domain transfer matrix method): undamped natural "
+                    "frequency |s|/2pi, damping ratio -Re(s)/|s| and the platform motion "
+                    "that dominates each mode, in ascending order.")
+    modes.add_argument("--count", metavar="N", type=_number(int, 1, False, "an integer >= 1"),
+                       default=6, help="number of modes to print (default 6)")
+    modes.add_argument("--f-max", metavar="Hz", type=_POSITIVE, default=1000.0,
+                       help="search below this frequency (default 1000)")
+    modes.add_argument("--json", action="store_true",
+                       help='print {"frequencies_hz": [...], "damping_ratios": [...]}')
+    modes.set_defaults(handler=run_modes)
+
+    frf = commands.add_parser(
+        "frf", parents=[model_options],
+        help="frequency response of one output to one base pose input",
+        description="Frequency response of the linearised isolator: complex amplitude of "
+                    "one output per unit amplitude of one base pose coordinate. Prints "
+                    "its peak, half-power band and, for a translation to the same "
+                    "translation, the isolation band (transmissibility < 1).")
+    frf.add_argument("--input", default="base_z", choices=BASE_AXES,
+                     help="base pose coordinate driven (default base_z)")
+    frf.add_argument("--output", default="platform_z", metavar="NAME",
+                     help="output name, see 'Outputs' in the README (default platform_z)")
+    frf.add_argument("--f-min", metavar="Hz", type=_POSITIVE, default=1.0,
+                     help="lowest frequency (default 1)")
+    frf.add_argument("--f-max", metavar="Hz", type=_POSITIVE, default=60.0,
+                     help="highest frequency (default 60)")
+    frf.add_argument("--points", metavar="N", type=_number(int, 2, False, "an integer >= 2"),
+                     default=600, help="frequencies, geometrically spaced (default 600)")
+    frf.add_argument("--out", metavar="FILE.csv", type=Path,
+                     help="write a CSV: freq_hz, magnitude, phase_deg")
+    frf.add_argument("--plot", metavar="FILE.png", type=Path, help="write a Bode plot")
+    frf.set_defaults(handler=run_frf)
+
+    sweep = commands.add_parser(
+        "sweep", parents=[model_options],
+        help="virtual shaker: a sine sweep of base acceleration in the time domain",
+        description="Sine sweep of base acceleration along one base axis (the paper's "
+                    "shaker test: 9-30 Hz at 10 m/s^2), solved by DT-TMM time stepping "
+                    "from static equilibrium; prints the resonance read off the response's "
+                    "per-cycle envelope.")
+    sweep.add_argument("--direction", default="base_z", choices=BASE_AXES,
+                       help="base axis shaken (default base_z)")
+    sweep.add_argument("--f-start", metavar="Hz", type=_POSITIVE, default=9.0,
+                       help="first frequency (default 9)")
+    sweep.add_argument("--f-end", metavar="Hz", type=_POSITIVE, default=30.0,
+                       help="last frequency (default 30; below --f-start sweeps down)")
+    sweep.add_argument("--acceleration", metavar="m/s^2", type=_POSITIVE, default=10.0,
+                       help="acceleration amplitude, rad/s^2 about a rotation (default 10)")
+    sweep.add_argument("--sweep", default="linear", choices=("linear", "log"),
+                       help="frequency linear or exponential in time (default linear)")
+    sweep.add_argument("--rate", metavar="R", type=_POSITIVE,
+                       help="sweep rate: Hz/s for linear (default 1), octaves/min for log "
+                            "(default 6)")
+    sweep.add_argument("--round-trip", action="store_true",
+                       help="sweep there and back and average the two passes (cancels "
+                            "the lag of the response behind the sweep)")
+    sweep.add_argument("--response", default="acceleration",
+                       choices=("acceleration", "relative-velocity"),
+                       help="measured quantity: platform acceleration (the paper's "
+                            "sensor; peaks at the transmissibility peak) or platform "
+                            "velocity relative to the base (peaks at the undamped natural "
+                            "frequency)")
+    sweep.add_argument("--dt", metavar="s", type=_POSITIVE, default=1e-3,
+                       help="time step (default 1e-3)")
+    sweep.add_argument("--settle", metavar="s", type=_number(float, 0.0, False,
+                                                             "a finite number >= 0"),
+                       default=0.5, help="leave the first s seconds (the start transient) "
+                                         "out of the read-off (default 0.5)")
+    sweep.add_argument("--out", metavar="FILE.csv", type=Path,
+                       help="write a CSV: time, sweep_frequency_hz, base_acceleration, "
+                            "platform_acceleration, relative_velocity")
+    sweep.add_argument("--plot", metavar="FILE.png", type=Path,
+                       help="write a PNG of the response and its envelope")
+    sweep.set_defaults(handler=run_sweep_command)
+
+    calibrate = commands.add_parser(
+        "calibrate", parents=[model_options],
+        help="fit one parameter so that a mode has a measured natural frequency",
+        description="Find the value of one model parameter at which the chosen mode's "
+                    "undamped natural frequency equals the measured one (brentq within "
+                    "the parameter's allowed range).")
+    calibrate.add_argument("--f-measured", metavar="Hz", type=_POSITIVE, default=13.2,
+                           help="measured natural frequency (default 13.2, the paper's)")
+    calibrate.add_argument("--mode", metavar="N", type=_number(int, 1, False,
+                                                               "an integer >= 1"),
+                           default=1, help="which oscillating mode, 1 = the lowest "
+                                           "(default 1)")
+    calibrate.add_argument("--parameter", metavar="NAME", default="motor.k_axial",
+                           help="config key to fit (default motor.k_axial), or "
+                                "hinges.k_bending for the x_l, y_l rotational stiffness "
+                                "of both Hooke hinges")
+    calibrate.add_argument("--json", action="store_true",
+                           help='print {"parameter": NAME, "value": ..., "frequency_hz": '
+                                '...} and the config entries')
+    calibrate.add_argument("--save", metavar="FILE.toml", type=Path,
+                           help="write the fitted model as a config file")
+    calibrate.set_defaults(handler=run_calibrate)
+
+
+def run_modes(args: argparse.Namespace) -> int:
+    """The modes command: the lowest natural frequencies as a table or as JSON.
+
+    Only oscillating modes (Im s > 0) are numbered and printed, as ``calibrate --mode``
+    counts them; real eigenvalues (overdamped motions, no resonance) get a note.
+    """
+    model = model_from_args(args)
+    from . import linear
+    from .simulation import SimulationError
+
+    try:
+        found = linear.modes(linear.equilibrium(model), args.f_max)
+    except SimulationError as exc:
+        raise CliError(f"static equilibrium failed: {exc}", EXIT_SOLVER) from None
+    except ValueError as exc:
+        raise CliError(f"eigenvalue search failed: {exc}", EXIT_SOLVER) from None
+    shown = [m for m in found if m.eigenvalue.imag > 0.0][:args.count]
+    overdamped = [m for m in found if m.eigenvalue.imag == 0.0]
+    if len(shown) < args.count:
+        print(f"{PROG}: note: only {len(shown)} oscillating modes below {args.f_max:g} Hz "
+              "(raise --f-max)", file=sys.stderr)
+    if args.json:
+        print(json.dumps({"frequencies_hz": [m.frequency_hz for m in shown],
+                          "damping_ratios": [m.damping_ratio for m in shown]}, indent=2))
+    else:
+        print(modes_table(shown, overdamped))
+    return 0
+
+
+def modes_table(found: Sequence[Mode], overdamped: Sequence[Mode] = ()) -> str:
+    """Natural frequency, damping ratio, damped frequency and motion of each mode."""
+    lines = ["Modes of the isolator linearised about its static equilibrium",
+             f"{'mode':>4} {'f_n [Hz]':>12} {'zeta [-]':>10} {'f_d [Hz]':>12}  motion"]
+    for i, m in enumerate(found, start=1):
+        lines.append(f"{i:>4} {m.frequency_hz:>12.6g} {m.damping_ratio:>10.4g} "
+                     f"{m.damped_frequency_hz:>12.6g}  {m.description}")
+    lines.append("f_n = |s|/2pi (undamped), zeta = -Re(s)/|s|, f_d = Im(s)/2pi (damped)")
+    if overdamped:
+        values = ", ".join(f"{m.eigenvalue.real:.6g} ({m.description})" for m in overdamped)
+        lines.append(f"overdamped (real eigenvalues s, 1/s; no resonance, not numbered): "
+                     f"{values}")
+    return "\n".join(lines)
+
+
+def run_frf(args: argparse.Namespace) -> int:
+    """The frf command: one entry of the frequency response, summary, CSV and plot."""
+    model = model_from_args(args)
+    names = output_names(model.branch_count)
+    if args.output not in names:
+        raise CliError(f"--output {args.output}: unknown output (known: {', '.join(names)})")
+    if args.f_min >= args.f_max:
+        raise CliError(f"--f-min {args.f_min:g} must be below --f-max {args.f_max:g} Hz")
+    for option, path in (("--out", args.out), ("--plot", args.plot)):
+        if path is not None:
+            _check_output_path(option, path)
+    from .frequency import frequency_grid, frequency_response
+    from .simulation import SimulationError
+
+    try:
+        frf = frequency_response(model, frequency_grid(args.f_min, args.f_max, args.points),
+                                 progress=True)
+    except SimulationError as exc:
+        raise CliError(f"static equilibrium failed: {exc}", EXIT_SOLVER) from None
+    if args.out is not None:
+        columns = frf.columns(args.output, args.input)
+        _write(args.out, lambda: write_csv(args.out, *columns))
+    if args.plot is not None:
+        _write(args.plot, lambda: frf.bode_plot(args.plot, args.output, args.input))
+    print(frf_summary(frf, args.output, args.input))
+    for path in (args.out, args.plot):
+        if path is not None:
+            print(f"wrote {path}")
+    return 0
+
+
+def frf_summary(frf: FrequencyResponse, output: str, input: str) -> str:
+    """Peak, half-power band and isolation band of one FRF entry, as text."""
+    from .frequency import TRANSMISSIBILITY_PAIRS
+
+    f = frf.frequencies_hz
+    unit = frf.unit(output, input)
+    lines = [f"Frequency response {output} / {input} [{unit}], {f.size} frequencies "
+             f"{f[0]:g} .. {f[-1]:g} Hz"]
+    peak = frf.peak(output, input)
+    if not peak.interior:
+        lines.append(f"no peak inside the range: largest magnitude {peak.magnitude:.6g} "
+                     f"{unit} at {peak.frequency_hz:.6g} Hz (its edge)")
+    else:
+        band = frf.half_power_band(output, input)
+        lines.append(f"peak:             {peak.magnitude:.6g} {unit} at "
+                     f"{peak.frequency_hz:.6g} Hz")
+
+        low = (f"{band.low_hz:.6g} Hz" if band.low_hz is not None
+               else f"(none down to {f[0]:g} Hz)")
+        high = (f"{band.high_hz:.6g} Hz" if band.high_hz is not None
+                else f"(none up to {f[-1]:g} Hz)")
+        width = "" if band.bandwidth_hz is None else f", bandwidth {band.bandwidth_hz:.6g} Hz"
+        lines.append(f"half-power band:  {low} .. {high} (|H| >= peak / sqrt 2{width})")
+    if TRANSMISSIBILITY_PAIRS.get(input) == output:
+        bands = frf.isolation_band(input)
+        text = ", ".join(f"{lo:.6g} .. {hi:.6g} Hz" for lo, hi in bands) or "none in range"
+        lines.append(f"isolation band:   {text} (transmissibility < 1)")
+        if peak.interior:
+            onset = frf.isolation_onset_hz(input)
+            lines.append("isolation onset:  " + ("none in range" if onset is None
+                                                 else f"{onset:.6g} Hz"))
+    return "\n".join(lines)
+
+
+def run_sweep_command(args: argparse.Namespace) -> int:
+    """The sweep command: run the virtual shaker and print the resonance it shows."""
+    model = model_from_args(args)
+    if args.f_start == args.f_end:
+        raise CliError("--f-start and --f-end must differ")
+    for option, path in (("--out", args.out), ("--plot", args.plot)):
+        if path is not None:
+            _check_output_path(option, path)
+    from .shaker import SineSweep, find_resonance, run_sweep, save_sweep_plot
+    from .simulation import SimulationError
+
+    try:
+        sweep = SineSweep(args.f_start, args.f_end, args.acceleration, args.direction,
+                          args.sweep, args.rate, args.round_trip)
+    except ValueError as exc:
+        raise CliError(f"sweep: {exc}") from None
+    if args.settle >= sweep.pass_duration_s:
+        raise CliError(f"--settle {args.settle:g} s must be shorter than the sweep's "
+                       f"{sweep.pass_duration_s:g} s")
+    steps = sweep.duration_s / args.dt
+    if steps > _MAX_SWEEP_STEPS:
+        raise CliError(f"the sweep takes {sweep.duration_s:g} s, {steps:.3g} steps of --dt "
+                       f"{args.dt:g} s (more than {_MAX_SWEEP_STEPS:.0e}): raise --rate")
+    try:
+        record = run_sweep(model, sweep, args.dt, progress=True)
+    except SimulationError as exc:
+        raise CliError(f"simulation failed: {exc}", EXIT_SOLVER) from None
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    try:
+        resonance = find_resonance(record, args.response, args.settle)
+    except ValueError as exc:  # no peak inside the sweep: still a result worth printing
+        resonance, no_peak = None, str(exc)
+    if args.out is not None:
+        _write(args.out, lambda: write_csv(args.out, *record.columns()))
+    if args.plot is not None and resonance is not None:
+        _write(args.plot, lambda: save_sweep_plot(args.plot, record, resonance))
+    print(sweep_summary(record, args.dt))
+    if resonance is None:
+        print(no_peak)
+    else:
+        passes = ", ".join(f"{f:.4f}" for f in resonance.passes_hz)
+        print(f"resonance ({args.response}): {resonance.frequency_hz:.4f} Hz, resolution "
+              f"{resonance.resolution_hz:.3f} Hz (frequency step per cycle)"
+              + (f"; passes {passes} Hz" if sweep.round_trip else ""))
+        print(f"peak {args.response} amplitude: {resonance.amplitude:.6g} "
+              f"{record.response_unit(args.response)}")
+    written = [args.out] + ([args.plot] if resonance is not None else [])
+    for path in written:
+        if path is not None:
+            print(f"wrote {path}")
+    return 0
+
+
+def sweep_summary(record: SweepRecord, dt: float) -> str:
+    """One line that says which sweep was run."""
+    sweep = record.sweep
+    back = " and back" if sweep.round_trip else ""
+    return (f"{sweep.kind} sine sweep {sweep.f_start_hz:g} -> {sweep.f_end_hz:g} Hz{back} "
+            f"along {sweep.axis}, {sweep.amplitude:g} {record.response_unit('acceleration')}"
+            f", {sweep.sweep_rate:g} {sweep.rate_unit}, {sweep.duration_s:g} s, dt {dt:g} s")
+
+
+def run_calibrate(args: argparse.Namespace) -> int:
+    """The calibrate command: fit a parameter to a measured natural frequency."""
+    model = model_from_args(args)
+    from .calibration import CalibrationError, calibrate, parameter, parameter_names
+
+    try:
+        parameter(args.parameter)
+    except ValueError:
+        raise CliError(f"--parameter {args.parameter}: unknown (known: "
+                       f"{', '.join(parameter_names())})") from None
+    if args.save is not None:
+        _check_output_path("--save", args.save)
+    from .simulation import SimulationError
+
+    try:
+        result = calibrate(model, args.f_measured, args.parameter, args.mode - 1)
+    except CalibrationError as exc:
+        raise CliError(str(exc)) from None
+    except SimulationError as exc:
+        raise CliError(f"static equilibrium failed: {exc}", EXIT_SOLVER) from None
+    except ValueError as exc:
+        raise CliError(f"eigenvalue search failed: {exc}", EXIT_SOLVER) from None
+    if args.save is not None:
+        from .model import save_model
+
+        _write(args.save, lambda: save_model(result.model, args.save))
+    if args.json:
+        print(json.dumps({"parameter": result.parameter, "value": result.value,
+                          "frequency_hz": result.frequency_hz,
+                          "residual_hz": result.residual_hz, "mode": args.mode,
+                          "config": result.config()}, indent=2))
+    else:
+        print(f"{result.parameter} = {result.value:.10g} {result.unit} puts mode "
+              f"{args.mode} ({result.description}, zeta {result.damping_ratio:.4g}) at "
+              f"{result.frequency_hz:.10g} Hz (residual {result.residual_hz:.2e} Hz)")
+        print(f"started from {result.start_value:.6g} {result.unit} at "
+              f"{result.start_frequency_hz:.6g} Hz; {result.evaluations} eigenvalue "
+              "searches")
+        print("config entries: " + ", ".join(f"{k} = {v}" for k, v in result.config().items()))
+    if args.save is not None:
+        print(f"wrote {args.save}", file=sys.stderr if args.json else sys.stdout)
+    return 0
 
 
 def model_from_args(args: argparse.Namespace) -> IsolatorModel:

@@ -266,47 +266,80 @@ def _newton_polish(eq: Equilibrium, s: complex, scale: tuple[Array, Array],
 
 
 def modes(eq: Equilibrium, f_max_hz: float = 1000.0, quadrature: int = 256,
-          seed: int = 0) -> list[Mode]:
-    """All eigenvalues with |s| < 2 pi f_max_hz and Im s >= 0, by Beyn's contour method.
+          seed: int = 0, moments: int = 2) -> list[Mode]:
+    """All eigenvalues with |s| < 2 pi f_max_hz and Im s >= 0, sorted by frequency.
 
-    The contour integrals (1/2 pi i) \oint s^k D(s)^-1 V ds, k = 0, 1, over the circle
-    |s| = 2 pi f_max_hz reduce the non-linear eigenproblem D(s) v = 0 of the boundary
-    matrix to a small linear one whose eigenvalues are exactly those inside the circle,
-    repeated ones included; each is then polished by Newton on det D(s). Sorted by
-    undamped natural frequency.
+    Searches nested circles of doubling radius (from 200 Hz) and keeps from each the
+    eigenvalues of the annulus it adds, well inside it: a contour resolves eigenvalues
+    near its centre poorly once it encloses many far larger ones.
+    """
+    radii = [f_max_hz]
+    while radii[-1] > 400.0:
+        radii.append(radii[-1] / 2.0)
+    radii.reverse()
+    found: list[Mode] = []
+    inner = 0.0
+    for k, f in enumerate(radii):
+        last = k == len(radii) - 1
+        outer = f if last else 0.8 * f
+        for m in _modes_in_circle(eq, f, quadrature, seed, moments):
+            if inner <= m.frequency_hz < outer:
+                found.append(m)
+        inner = outer
+    found.sort(key=lambda m: (m.frequency_hz, m.eigenvalue.imag))
+    return found
+
+
+def _modes_in_circle(eq: Equilibrium, f_max_hz: float, quadrature: int, seed: int,
+                     moments: int) -> list[Mode]:
+    r"""All eigenvalues with |s| < 2 pi f_max_hz and Im s >= 0, by Beyn's contour method.
+
+    The contour integrals A_k = (1/2 pi i) \oint s^k D(s)^-1 V ds, k < 2 moments, over
+    the circle |s| = 2 pi f_max_hz, stacked in block Hankel matrices, reduce the
+    non-linear eigenproblem D(s) v = 0 of the boundary matrix to a small linear one
+    whose eigenvalues are exactly those inside the circle, repeated ones included (up
+    to moments x 6n of them); each is then polished by Newton on det D(s). Real
+    (overdamped) eigenvalues are kept. Sorted by undamped natural frequency.
     """
     radius = 2.0 * np.pi * f_max_hz
     size = 6 * eq.data.n_branches
     scale = equilibrate(np.abs(harmonic_system(eq, 0.5j * radius).matrix))
     probe = np.random.default_rng(seed).standard_normal((size, size))
-    a0 = np.zeros((size, size), dtype=complex)
-    a1 = np.zeros((size, size), dtype=complex)
+    integrals = np.zeros((2 * moments, size, size), dtype=complex)
     for k in range(quadrature):
         node = radius * np.exp(2j * np.pi * (k + 0.5) / quadrature)
         x = np.linalg.solve(_scaled_matrix(eq, node, scale), probe) * node / quadrature
-        a0 += x
-        a1 += node * x
-    u, sv, wh = np.linalg.svd(a0)
+        for p in range(2 * moments):
+            integrals[p] += x
+            x = x * (node / radius)   # moments of s / radius keep the blocks balanced
+    h0 = np.block([[integrals[i + j] for j in range(moments)] for i in range(moments)])
+    h1 = np.block([[integrals[i + j + 1] for j in range(moments)] for i in range(moments)])
+    u, sv, wh = np.linalg.svd(h0)
     rank = int(np.sum(sv > 1e-9 * sv[0]))
-    small = u[:, :rank].conj().T @ a1 @ wh[:rank].conj().T / sv[:rank]
+    if rank >= moments * size:
+        raise ValueError(f"more than {moments * size} eigenvalues below {f_max_hz:g} Hz: "
+                         "lower f_max_hz or raise moments")
+    small = radius * (u[:, :rank].conj().T @ h1 @ wh[:rank].conj().T / sv[:rank])
+    # a contour estimate of a real eigenvalue may sit just below the real axis
     found = [complex(v) for v in np.linalg.eigvals(small)
-             if abs(v) < radius and v.imag >= -1e-9 * radius]
+             if abs(v) < radius and v.imag >= -1e-6 * radius]
     found.sort(key=abs)
-    if rank >= size:
-        raise ValueError(f"more than {size} eigenvalues below {f_max_hz:g} Hz: "
-                         "lower f_max_hz")
     result: list[Mode] = []
     for s in found:
-        twins = sum(1 for o in found if abs(o - s) < 1e-6 * abs(s))
-        s = _newton_polish(eq, s, scale, twins)
+        twins = [o for o in found if abs(o - s) < 1e-6 * abs(s)]
+        s = _newton_polish(eq, s, scale, len(twins))
         if abs(s.imag) < 1e-9 * abs(s):
             s = complex(s.real, 0.0)
-        sigma, vec = _smallest_singular(eq, s, scale)
-        norm = np.linalg.norm(_scaled_matrix(eq, s, scale), 2)
-        if sigma > 1e-8 * norm:
-            raise ValueError(f"eigenvalue search below {f_max_hz:g} Hz did not converge "
-                             f"(residual {sigma / norm:.1e} at {s:.4g}); lower f_max_hz "
-                             "or raise quadrature")
+        elif s.imag < 0:
+            continue        # the conjugate of one kept in the upper half plane
+        _, sv_s, vh = np.linalg.svd(_scaled_matrix(eq, s, scale))
+        if sv_s[-1] > 1e-8 * sv_s[0]:
+            # the Hankel reduction leaves spurious values of noise; a true eigenvalue
+            # makes D(s) singular to round-off after the polish
+            continue
+        # members of a repeated eigenvalue take successive null vectors
+        member = sum(1 for m in result if abs(m.eigenvalue - s) < 1e-6 * abs(s))
+        vec = vh[-1 - min(member, len(twins) - 1)].conj()
         shape = platform_shape(eq, harmonic_system(eq, s), scale[1] * vec)
         peak = shape[np.argmax(np.abs(shape * np.array([1, 1, 1, .05, .05, .05])))]
         result.append(Mode(s, shape / peak))

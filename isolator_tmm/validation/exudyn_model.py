@@ -577,3 +577,43 @@ def _current_record(model: _Model, sensor: int) -> Array:
     else:
         value = mbs.GetObjectOutput(item["objectNumber"], kind)
     return np.concatenate([[0.0], np.asarray(value, dtype=float)])[None, :]
+
+
+def linearized_system_exudyn(layout: Layout, base_pose: ArrayLike = (0.0,) * 6
+                             ) -> tuple[Array, Array, Array]:
+    """Exudyn's linearised mass, stiffness and damping matrices at its static equilibrium.
+
+    The system is built as for :func:`static_equilibrium_exudyn`, brought to its static
+    equilibrium, and linearised by Exudyn's ``ComputeLinearizedSystem``, projected into
+    the nullspace of the constraint Jacobian: the base's six coordinate constraints and
+    the Euler-parameter normalisation of every free body. The projection uses a constant
+    nullspace, which drops the constraint-curvature term lambda g_qq; it vanishes here,
+    since the base constraints are linear and the Euler-parameter multipliers are zero in
+    a static equilibrium (no net moment on any body).
+
+    Exudyn's ``ComputeODE2Eigenvalues`` is not used on purpose: it hands K to a symmetric
+    eigensolver, which reads one triangle, while the K of a preloaded model is slightly
+    unsymmetric. Solve the general problem with the matrices returned here instead.
+
+    Parameters
+    ----------
+    layout : Layout
+        Bodies, hinges and branches.
+    base_pose : (6,) array_like, optional
+        Pose of the base frame: x, y, z (m), theta_x, theta_y, theta_z (rad).
+
+    Returns
+    -------
+    mass, stiffness, damping : (m, m) ndarrays
+        M q'' + D q' + K q = 0 in m = 6 x (free bodies) nullspace coordinates; SI units
+        (kg, N/m, N s/m and their rotational counterparts, mixed as the coordinates are).
+    """
+    pose = np.asarray(base_pose, dtype=float).reshape(-1)
+    if pose.size != 6 or not np.all(np.isfinite(pose)):
+        raise ValueError(f"base_pose must be 6 finite numbers, got {base_pose!r}")
+    model = _build(layout)
+    _solve_static(model, pose)
+    mass, stiffness, damping = model.mbs.ComputeLinearizedSystem(
+        projectIntoConstraintNullspace=True)[:3]
+    return (np.asarray(mass, dtype=float), np.asarray(stiffness, dtype=float),
+            np.asarray(damping, dtype=float))
