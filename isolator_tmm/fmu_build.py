@@ -2,7 +2,7 @@
 
 The slave (``fmu_src/isolator3upu.py``) is a thin shell over :mod:`isolator_tmm`; the FMU
 carries a copy of the package modules the slave imports, so that a host needs only a Python
-with numpy and scipy (see ``docs/fmu.md``). pythonfmu writes a modelDescription without
+with numpy and scipy (see README "Using the FMU"). pythonfmu writes a modelDescription without
 units and with an incomplete ModelStructure; :func:`fix_model_description` adds the
 UnitDefinitions, units, ranges and InitialUnknowns.
 
@@ -337,7 +337,7 @@ def variables_markdown(slave_source: Path | None = None) -> str:
     """Markdown table of the FMU's variables (name, causality, unit, start, meaning).
 
     Generated from the slave's VARIABLES, the same table the modelDescription comes from;
-    docs/fmu.md holds it between ``<!-- BEGIN fmu-variables -->`` and ``END`` markers.
+    README "Using the FMU" holds it between ``<!-- BEGIN fmu-variables -->`` and ``END`` markers.
     """
     slave = _load_slave(default_slave_source() if slave_source is None else slave_source,
                         f"{SLAVE_STEM}_doc")
@@ -357,7 +357,7 @@ def add_build_fmu_command(subparsers: Any) -> argparse.ArgumentParser:
         "build-fmu", help="build Isolator3UPU.fmu, an FMI 2.0 co-simulation FMU",
         description="Build Isolator3UPU.fmu (FMI 2.0 co-simulation, pythonfmu) with the "
                     "isolator_tmm solver inside. A host needs Python 3.11+ with numpy and "
-                    "scipy; see docs/fmu.md.")
+                    "scipy; see README.md, 'Using the FMU'.")
     parser.add_argument("--out", metavar="DIR", type=Path, default=Path("."),
                         help="folder to write Isolator3UPU.fmu to (default: .)")
     parser.set_defaults(handler=run_build_fmu)

@@ -4,7 +4,7 @@ The FMU is built once per module into a temporary folder. Runs are short (10-50 
 simulated time, dt = 2e-4 s where the comparison does not need the default) because every
 internal step costs the solver about 5 ms.
 
-Tolerances: where the FMU and the library see the *same* base curve (the one docs/fmu.md
+Tolerances: where the FMU and the library see the *same* base curve (the one README "Using the FMU"
 defines from the received values) they must agree to rounding. Rounding is not small here:
 the solver's boundary system couples 1e7 N/m hinges with 1e4 N/m motors, and a 1e-15
 relative change of the base input moves the outputs by 1e-10 to 6e-6 of their range within
@@ -173,7 +173,7 @@ def instance(unzipped: str, description: Any) -> Iterator[Instance]:
 
 # ------------------------------------------------------------ the documented input curve
 class ReferenceCurve(BaseMotion):
-    """docs/fmu.md's curve through received values, written independently of the slave.
+    """README "Using the FMU"'s curve through received values, written independently of the slave.
 
     values[k] is the value received at node time times[k] (k = 0: at initialisation). The
     cubic curve's slope at node k is the second-order backward difference over nodes k, k-1,
@@ -346,9 +346,9 @@ def test_simulate_fmu_matches_library_on_paper_motion(fmu_path: Path) -> None:
     """The paper's eq. 22 case through fmpy.simulate_fmu against Simulation directly.
 
     The input table leads by one communication step (the value set before doStep(t, h) is
-    the pose at t + h, docs/fmu.md); its first row, doubled at t = 0 and preceded by one at
-    -h, makes fmpy set u(0) at initialisation and u(h) at the first step. With the start
-    velocity and acceleration of the motion as parameters, FMU and library then start from
+    the pose at t + h, README "Using the FMU"); its first row, doubled at t = 0 and
+    preceded by one at -h, makes fmpy set u(0) at initialisation and u(h) at the first
+    step. With the start velocity and acceleration of the motion as parameters, FMU and library then start from
     the same state and see the same pose at every communication point. What remains is the
     cubic curve between them: C1 but not C2, its acceleration misses the base's by about
     h |u'''| / 3 = 0.18 m/s^2 (h = 1 ms). The stiff lower hinges pass that on to the base
@@ -383,7 +383,7 @@ def test_simulate_fmu_matches_library_on_paper_motion(fmu_path: Path) -> None:
 
 def test_plain_input_table_is_the_documented_curve(fmu_path: Path) -> None:
     """An ordinary table (u(t) set at t): the FMU equals the library on the curve of
-    docs/fmu.md through the received values, to ROUNDING. The curve lags the table by one
+    README "Using the FMU" through the received values, to ROUNDING. The curve lags the table by one
     step and holds the first step (u(0) is received twice)."""
     h, t_end = 1e-3, 0.03
     times = np.arange(0.0, t_end + h / 2, h)
@@ -419,9 +419,9 @@ def test_linear_curve_and_a_step_that_is_no_multiple_of_dt(fmu_path: Path) -> No
 def test_linear_curve_costs_force_accuracy(unzipped: str, description: Any) -> None:
     """Why cubic is the default: a kink of the prescribed pose at every communication point
     drives the lower bodies' accelerations at the Newmark rule's undamped 2-step period; the
-    pose stays right, the base force does not (docs/fmu.md). Fed one step ahead and started
-    with the motion's rates (as in the paper test), the cubic curve follows the library; at
-    dt = 1e-4 s (10 internal steps per communication step, so every sample sees the
+    pose stays right, the base force does not (README "Using the FMU"). Fed one step ahead
+    and started with the motion's rates (as in the paper test), the cubic curve follows the
+    library; at dt = 1e-4 s (10 internal steps per communication step, so every sample sees the
     oscillation with the same sign) the linear one is off by more than the whole signal."""
     h = 1e-3
     v0, a0 = MOTION.velocity(0.0), MOTION.acceleration(0.0)
@@ -733,18 +733,13 @@ def test_build_fmu_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
 
 # ------------------------------------------------------------------------ documentation
 def test_documented_variable_table_is_up_to_date() -> None:
-    """docs/fmu.md (and the README, once the section is pasted there) show the table the
-    modelDescription is made from: regenerate with fmu_build.variables_markdown()."""
+    """The README's "Using the FMU" shows the table the modelDescription is made from:
+    regenerate with fmu_build.variables_markdown()."""
     from isolator_tmm import readme
     from isolator_tmm.fmu_build import variables_markdown
 
     root = Path(__file__).resolve().parents[1]
     table = variables_markdown()
-    found = 0
-    for path in (root / "docs" / "fmu.md", root / "README.md"):
-        text = path.read_text(encoding="utf-8") if path.is_file() else ""
-        documented = readme.section(text, "fmu-variables")
-        if documented is not None:
-            found += 1
-            assert documented == table, f"{path.name} is out of date"
-    assert found >= 1
+    documented = readme.section((root / "README.md").read_text(encoding="utf-8"),
+                                "fmu-variables")
+    assert documented == table, "README.md's FMU variable table is out of date"
