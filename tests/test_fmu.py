@@ -348,8 +348,8 @@ def test_simulate_fmu_matches_library_on_paper_motion(fmu_path: Path) -> None:
     The input table leads by one communication step (the value set before doStep(t, h) is
     the pose at t + h, README "Using the FMU"); its first row, doubled at t = 0 and
     preceded by one at -h, makes fmpy set u(0) at initialisation and u(h) at the first
-    step. With the start velocity and acceleration of the motion as parameters, FMU and library then start from
-    the same state and see the same pose at every communication point. What remains is the
+    step. With the start velocity and acceleration of the motion as parameters, FMU and
+    library then start from the same state and see the same pose at every communication point. What remains is the
     cubic curve between them: C1 but not C2, its acceleration misses the base's by about
     h |u'''| / 3 = 0.18 m/s^2 (h = 1 ms). The stiff lower hinges pass that on to the base
     force through the ~1.4 kg moving mass (~0.3 N) and to the velocities (~1e-4 m/s), hence
