@@ -345,18 +345,17 @@ def test_fmu_runs_without_matplotlib_numba_or_isolator_tmm(fmu_path: Path,
 def test_simulate_fmu_matches_library_on_paper_motion(fmu_path: Path) -> None:
     """The paper's eq. 22 case through fmpy.simulate_fmu against Simulation directly.
 
-    The input table leads by one communication step (the value set before doStep(t, h) is
-    the pose at t + h, README "Using the FMU"); its first row, doubled at t = 0 and
-    preceded by one at -h, makes fmpy set u(0) at initialisation and u(h) at the first
-    step. With the start velocity and acceleration of the motion as parameters, FMU and
-    library then start from the same state and see the same pose at every communication point. What remains is the
-    cubic curve between them: C1 but not C2, its acceleration misses the base's by about
-    h |u'''| / 3 = 0.18 m/s^2 (h = 1 ms). The stiff lower hinges pass that on to the base
-    force through the ~1.4 kg moving mass (~0.3 N) and to the velocities (~1e-4 m/s), hence
-    to the branch forces through their damping. Tolerances, as fractions of each output's
-    range over the run (measured in brackets): platform position 1e-6 (4e-7), strokes 1e-4
-    (2e-5), platform angles 1e-2 (5e-3; parasitic, 1e-5 rad), branch forces 5e-3 (2.3e-3),
-    base force 5e-2 (2e-2), platform velocity 5e-4 (9e-5), platform acceleration 3e-2
+    The input table leads by one communication step (the value set before doStep(t, h) is the pose
+    at t + h, README "Using the FMU"); its first row, doubled at t = 0 and preceded by one at -h,
+    makes fmpy set u(0) at initialisation and u(h) at the first step. With the start velocity and
+    acceleration of the motion as parameters, FMU and library then start from the same state and see
+    the same pose at every communication point. What remains is the cubic curve between them: C1 but
+    not C2, its acceleration misses the base's by about h |u'''| / 3 = 0.18 m/s^2 (h = 1 ms). The
+    stiff lower hinges pass that on to the base force through the ~1.4 kg moving mass (~0.3 N) and
+    to the velocities (~1e-4 m/s), hence to the branch forces through their damping. Tolerances, as
+    fractions of each output's range over the run (measured in brackets): platform position 1e-6
+    (4e-7), strokes 1e-4 (2e-5), platform angles 1e-2 (5e-3; parasitic, 1e-5 rad), branch forces
+    5e-3 (2.3e-3), base force 5e-2 (2e-2), platform velocity 5e-4 (9e-5), platform acceleration 3e-2
     (9e-3). The rates of the angles carry the stiff hinges' kHz ringing, which the curve's
     acceleration steps excite differently; the exact tests below compare them.
     """
