@@ -62,15 +62,18 @@ def main() -> None:
     for name, wall in rows:
         print(f"{name:36s} {wall:9.3f} {wall / args.t_end:12.3f} {wall / t_tmm:9.2f}")
     mask = tmm.time >= 0.02 - 1e-12
+    groups = {"positions, strokes, forces": [n for n in tmm.names
+                                             if not n.startswith("platform_r")],
+              "tilts": ["platform_rx", "platform_ry"]}
     for other in ("Exudyn", "Newton-Euler"):
         if other not in outputs:
             continue
-        worst = max(
-            (float(np.max(np.abs(tmm.outputs[n][mask] - outputs[other][n][mask]))
-                   / np.ptp(outputs[other][n][mask])), n)
-            for n in tmm.names if n != "platform_rz")
-        print(f"largest DT-TMM - {other} difference: {worst[0]:.2e} of peak-to-peak "
-              f"({worst[1]})")
+        for label, names in groups.items():
+            worst = max(
+                (float(np.max(np.abs(tmm.outputs[n][mask] - outputs[other][n][mask]))
+                       / np.ptp(outputs[other][n][mask])), n) for n in names)
+            print(f"largest DT-TMM - {other} difference, {label}: {worst[0]:.2e} of "
+                  f"peak-to-peak ({worst[1]}, t >= 20 ms)")
 
 
 if __name__ == "__main__":

@@ -4,17 +4,30 @@
 each step calls the pure pass of :mod:`isolator_tmm.assembly` one or more times
 (re-linearising about the latest solution) and then updates velocities and
 accelerations. :func:`simulate` and :func:`static_equilibrium` are the one-call forms.
+
+Two backends compute the same steps: "numba" (:mod:`isolator_tmm.kernel`, compiled, many
+steps per call) and "numpy" (:mod:`isolator_tmm.assembly`, the reference it is checked
+against). The default is numba where it imports.
 """
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass, field
+from types import ModuleType
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .assembly import AssemblyData, Estimate, History, PassResult, assembly_data, run_pass
-from .excitation import ActuatorForces, BaseMotion, constant_forces, paper_base_motion
+from .excitation import (
+    ActuatorForces,
+    BaseMotion,
+    HarmonicBaseMotion,
+    StaticBase,
+    constant_forces,
+    paper_base_motion,
+)
 from .layout import Layout, output_names, three_upu_layout
 from .model import IsolatorModel
 from .newmark import NewmarkCoefficients, newmark_history, newmark_predictor, newmark_update
@@ -28,8 +41,32 @@ from .rotation import (
 Array = NDArray[np.float64]
 
 
+BACKENDS = ("numba", "numpy")
+#: steps per compiled call in Simulation.run: bounds the precomputed arrays and sets how
+#: often the progress bar moves
+RUN_CHUNK = 4096
+
+
 class SimulationError(RuntimeError):
     """The solver could not continue (diverged, non-finite state, singular system)."""
+
+
+def _load_kernel() -> ModuleType | None:
+    """The compiled kernel module, or None where numba does not import.
+
+    Imported by name, not by an import statement: the FMU bundles this module with the
+    modules it imports and allows only numpy and scipy there (fmu_build), so inside an FMU
+    the kernel is absent and the numpy backend runs.
+    """
+    try:
+        return importlib.import_module(".kernel", __package__)
+    except ImportError:
+        return None
+
+
+def default_backend() -> str:
+    """"numba" where numba imports, else "numpy"."""
+    return "numba" if _load_kernel() is not None else "numpy"
 
 
 @dataclass
@@ -138,21 +175,35 @@ class Simulation:
     actuator : t -> (branches,) actuator forces, N, tension positive; default the
         model's constant ``motor.actuator_force``.
     layout : the bodies and hinges; default the 3-UPU built from ``model``.
+    backend : "numba" (compiled kernel) or "numpy" (the reference); default numba where
+        it imports.
     """
 
     def __init__(self, model: IsolatorModel, base: BaseMotion | None = None,
-                 actuator: ActuatorForces | None = None, layout: Layout | None = None
-                 ) -> None:
+                 actuator: ActuatorForces | None = None, layout: Layout | None = None,
+                 backend: str | None = None) -> None:
         self.model = model
         self.layout = layout if layout is not None else three_upu_layout(model)
         self.data = assembly_data(self.layout)
         self.base = base if base is not None else paper_base_motion()
+        # forces known to be constant need no call per step on the compiled path
+        self._constant_forces: Array | None = None
         if actuator is None:
             # a layout not built from the model may have another number of branches
             given = np.asarray(model.motor.actuator_force, dtype=float)
             n = self.data.n_branches
-            actuator = constant_forces(given if given.shape == (n,) else np.zeros(n))
+            self._constant_forces = given if given.shape == (n,) else np.zeros(n)
+            actuator = constant_forces(self._constant_forces)
         self.actuator = actuator
+        self.backend = default_backend() if backend is None else backend
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend = {backend!r}: must be one of {', '.join(BACKENDS)}")
+        self._kernel = None
+        if self.backend == "numba":
+            kernel = _load_kernel()
+            if kernel is None:
+                raise ValueError("backend 'numba' needs numba, which does not import here")
+            self._kernel = kernel.Kernel(self.data)
         s = model.solver
         self.coefficients = NewmarkCoefficients(s.dt, s.beta, s.gamma)
         self.iterations = s.iterations
@@ -166,7 +217,14 @@ class Simulation:
         self.time = t0
         self.step_count = 0
         forces = self._forces(t0)
-        res = solve_static(self.data, self.base.pose(t0), forces)
+        if self._kernel is None:
+            res = solve_static(self.data, self.base.pose(t0), forces)
+        else:
+            _check_solvable(self.data, 0.0, static=True)
+            status, res = self._kernel.static(np.asarray(self.base.pose(t0), dtype=float),
+                                              forces)
+            if status != self._kernel.OK:
+                raise SimulationError("static equilibrium did not converge")
         self.last = res
         self.state = self._co_moving_state(res, t0)
         self.current_outputs = outputs_of(self.data, res, self.state.hinge[:, 1], forces)
@@ -250,6 +308,12 @@ class Simulation:
         t_new = self.time + c.dt
         pose = self.base.pose(t_new)
         forces = self._forces(t_new)
+        if self._kernel is not None:
+            self._kernel_steps(c, np.array([t_new]), np.asarray(pose, dtype=float)[None],
+                               forces[None], np.array([-1], dtype=np.int64),
+                               np.zeros((0, len(self.names))),
+                               None)
+            return self.current_outputs
         st = self.state
         body_b, body_h = newmark_history(c, st.body[:, 0], st.body[:, 1], st.body[:, 2])
         hinge_b, hinge_h = newmark_history(c, st.hinge[:, 0], st.hinge[:, 1], st.hinge[:, 2])
@@ -291,6 +355,8 @@ class Simulation:
         dt = self.coefficients.dt
         n_steps = int(round((t_end - self.time) / dt))
         stride = max(1, int(round(interval / dt)))
+        if self._kernel is not None:
+            return self._run_kernel(n_steps, stride, progress, record_states)
         times = [self.time]
         rows = [list(self.current_outputs.values())]
         states = [self.last.states.copy()] if record_states else []
@@ -316,6 +382,106 @@ class Simulation:
                                 np.array(states) if record_states else None)
 
 
+    # ------------------------------------------------------- compiled backend
+    def _run_kernel(self, n_steps: int, stride: int, progress: bool, record_states: bool
+                    ) -> SimulationResult:
+        """Simulation.run on the compiled kernel: chunks of RUN_CHUNK steps per call."""
+        # the times the numpy path reaches by adding dt step after step (cumsum adds in
+        # order, so they are the same floating-point numbers)
+        times = np.cumsum(np.concatenate([[self.time], np.full(n_steps, self.coefficients.dt)]))
+        index = np.arange(1, n_steps + 1)
+        sampled = (index % stride == 0) | (index == n_steps)
+        n_samples = int(sampled.sum())
+        rows = np.full(n_steps, -1, dtype=np.int64)
+        rows[sampled] = np.arange(n_samples)
+        table = np.empty((1 + n_samples, len(self.names)))
+        table[0] = list(self.current_outputs.values())
+        states = None
+        if record_states:
+            states = np.empty((1 + n_samples,) + self.last.states.shape)
+            states[0] = self.last.states
+        bar = _progress_bar(n_steps, "simulate") if progress else None
+        try:
+            for start in range(0, n_steps, RUN_CHUNK):
+                stop = min(start + RUN_CHUNK, n_steps)
+                t = times[start + 1:stop + 1]
+                self._kernel_steps(self.coefficients, t, _base_poses(self.base, t),
+                                   self._forces_at(t), rows[start:stop], table[1:],
+                                   None if states is None else states[1:])
+                if bar is not None:
+                    bar.update(stop - start)
+        finally:
+            if bar is not None:
+                bar.close()
+        sample_times = np.concatenate([[times[0]], times[1:][sampled]])
+        outputs = {k: table[:, i].copy() for i, k in enumerate(self.names)}
+        return SimulationResult(sample_times, outputs, list(self.names), states)
+
+    def _forces_at(self, times: Array) -> Array:
+        """(len(times), branches) actuator forces, checked as _forces checks one time."""
+        if self._constant_forces is not None:
+            return np.broadcast_to(self._constant_forces, (len(times), self.data.n_branches))
+        values = [np.asarray(self.actuator(t), dtype=float) for t in times]
+        n = self.data.n_branches
+        for t, f in zip(times, values, strict=True):
+            if f.shape != (n,) or not np.all(np.isfinite(f)):
+                self._forces(float(t))   # raises with the message of a single step
+        return np.array(values).reshape(len(times), n)
+
+    def _kernel_steps(self, c: NewmarkCoefficients, times: Array, poses: Array,
+                      forces: Array, rows: Array, samples: Array,
+                      sample_states: Array | None) -> None:
+        """Run the compiled steps to times[-1]; update time, state, last and outputs.
+
+        rows[i] >= 0 sends the outputs after step i to samples[rows[i]] (and the state
+        vectors to sample_states). Raises SimulationError as Simulation.step does.
+        """
+        kernel = self._kernel
+        kernel.load(self.last)
+        st = self.state
+        body = np.array(st.body, dtype=float, order="C")
+        hinge = np.array(st.hinge, dtype=float, order="C")
+        platform = np.array(st.platform, dtype=float, order="C")
+        if sample_states is None:
+            sample_states = np.zeros((0,) + self.last.states.shape)
+        status, done = kernel.run(
+            body, hinge, platform, float(c.dt), float(c.beta), float(c.gamma),
+            int(self.iterations), np.ascontiguousarray(poses, dtype=float),
+            np.ascontiguousarray(forces, dtype=float), np.ascontiguousarray(rows),
+            samples, sample_states, 10.0 * (abs(self.data.platform_com0[2]) + 1.0))
+        if done > 0:
+            self.state = ElementState(body, hinge, platform)
+            self.last = kernel.result()
+            self.time = float(times[done - 1])
+            self.step_count += done
+            self.current_outputs = dict(zip(self.names, map(float, kernel.outputs()),
+                                            strict=True))
+        if status == kernel.NON_FINITE:
+            t_fail = float(times[done])
+            raise SimulationError(f"non-finite state at t = {t_fail:.6g} s: the solver "
+                                  f"diverged (try a smaller dt or more iterations)")
+        if status == kernel.LEFT_WORKSPACE:
+            raise SimulationError(f"the platform left the workspace at t = {self.time:.6g} s")
+
+
+def _base_poses(base: BaseMotion, times: Array) -> Array:
+    """(len(times), 6) base poses, as base.pose(t) gives them one time at a time.
+
+    A motion with a vectorised ``poses(times)`` method is asked once; the harmonic and
+    static motions of excitation.py are evaluated here with the same formula at once; any
+    other motion is called per time.
+    """
+    many = getattr(base, "poses", None)
+    if callable(many):
+        return np.asarray(many(times), dtype=float).reshape(len(times), 6)
+    if type(base) is HarmonicBaseMotion:
+        return np.asarray(base.offset) + np.asarray(base.amplitude) * np.sin(
+            base.omega * times[:, None] + np.asarray(base.phase))
+    if type(base) is StaticBase:
+        return np.broadcast_to(base.pose(0.0), (len(times), 6))
+    return np.array([base.pose(t) for t in times], dtype=float).reshape(len(times), 6)
+
+
 def _progress_bar(total: int, label: str):  # type: ignore[no-untyped-def]
     from .progress import ProgressBar
 
@@ -324,14 +490,14 @@ def _progress_bar(total: int, label: str):  # type: ignore[no-untyped-def]
 
 def simulate(model: IsolatorModel, base: BaseMotion | None = None,
              actuator: ActuatorForces | None = None, *, progress: bool = False,
-             record_states: bool = False, layout: Layout | None = None
-             ) -> SimulationResult:
+             record_states: bool = False, layout: Layout | None = None,
+             backend: str | None = None) -> SimulationResult:
     """Run the model from static equilibrium to ``model.solver.t_end``.
 
     Base motion defaults to the paper's eq. (22); outputs are sampled every
-    ``model.solver.output_interval``.
+    ``model.solver.output_interval``. backend as for :class:`Simulation`.
     """
-    sim = Simulation(model, base, actuator, layout)
+    sim = Simulation(model, base, actuator, layout, backend)
     return sim.run(progress=progress, record_states=record_states)
 
 

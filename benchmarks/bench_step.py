@@ -1,0 +1,186 @@
+"""Cost of one MS-DT-TMM step on both backends, and of a whole 10 s simulate process.
+
+    python benchmarks/bench_step.py [--steps 5000] [--numpy-steps 200] [--repeat 3]
+                                    [--t-end 10] [--cold]
+
+Prints, for the paper's case at dt = 1e-4 s: microseconds per step of the numba and numpy
+backends side by side, the floating-point operations of one compiled step (counted by
+running the kernel's own Python source on counting numbers, see :func:`count_flops`), the
+resulting GFLOP/s, and the wall time of a whole ``isolator-tmm simulate --t-end 10``
+process with a warm numba cache (``python -m isolator_tmm`` where the console script is
+not installed). ``--cold`` also times a first-ever start with an empty cache.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from isolator_tmm import kernel
+from isolator_tmm.model import IsolatorModel
+from isolator_tmm.simulation import Simulation
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ------------------------------------------------------------------ flop counting
+class Flop(float):
+    """A float whose +, -, *, / and ** are counted in Flop.count (one each; an FMA is 2)."""
+
+    count: Counter[str] = Counter()
+
+    def _op(self, other: Any, fn: Callable[[float, float], float]) -> Flop:
+        Flop.count["arith"] += 1
+        return Flop(fn(float(self), float(other)))
+
+    def __add__(self, o: Any) -> Flop: return self._op(o, lambda a, b: a + b)
+    def __radd__(self, o: Any) -> Flop: return self._op(o, lambda a, b: b + a)
+    def __sub__(self, o: Any) -> Flop: return self._op(o, lambda a, b: a - b)
+    def __rsub__(self, o: Any) -> Flop: return self._op(o, lambda a, b: b - a)
+    def __mul__(self, o: Any) -> Flop: return self._op(o, lambda a, b: a * b)
+    def __rmul__(self, o: Any) -> Flop: return self._op(o, lambda a, b: b * a)
+    def __truediv__(self, o: Any) -> Flop: return self._op(o, lambda a, b: a / b)
+    def __rtruediv__(self, o: Any) -> Flop: return self._op(o, lambda a, b: b / a)
+    def __pow__(self, o: Any) -> Flop: return self._op(o, lambda a, b: a ** b)
+    def __neg__(self) -> Flop: return Flop(-float(self))   # a sign flip, not counted
+    def __abs__(self) -> Flop: return Flop(abs(float(self)))
+
+
+class CountingMath:
+    """The math module of the kernel, with sqrt and the transcendental calls counted."""
+
+    def __getattr__(self, name: str) -> Any:
+        fn = getattr(math, name)
+        if name in ("sqrt", "sin", "cos", "atan2", "asin", "hypot"):
+            def counted(*args: float) -> Flop:
+                Flop.count["sqrt" if name == "sqrt" else "transcendental"] += 1
+                return Flop(fn(*map(float, args)))
+            return counted
+        return fn
+
+
+def _flops(a: Any) -> Any:
+    """Arrays of Flop in place of float arrays (integer arrays unchanged)."""
+    if isinstance(a, np.ndarray) and a.dtype == np.float64:
+        out = np.empty(a.shape, dtype=object)
+        out.flat[:] = [Flop(v) for v in a.flat]
+        return out
+    return Flop(a) if isinstance(a, float) else a
+
+
+def count_flops(sim: Simulation, steps: int = 1) -> Counter[str]:
+    """Operations of ``steps`` compiled steps from sim's state, by running the Python source.
+
+    Every njit function of the kernel is swapped for its Python function and every float
+    array for one of Flop, so the count is that of the code in kernel.py, branch for branch
+    as taken at this state. sim is not changed.
+    """
+    dispatchers = {n: f for n, f in vars(kernel).items() if hasattr(f, "py_func")}
+    model = type(sim._kernel.model)(*map(_flops, sim._kernel.model))
+    ws = type(sim._kernel.ws)(*map(_flops, sim._kernel.ws))
+    st = sim.state
+    c = sim.coefficients
+    times = sim.time + c.dt * np.arange(1, steps + 1)
+    poses = np.array([sim.base.pose(t) for t in times])
+    forces = np.array([sim.actuator(t) for t in times])
+    saved_math = kernel.math
+    try:
+        for name, f in dispatchers.items():
+            setattr(kernel, name, f.py_func)
+        kernel.math = CountingMath()  # type: ignore[assignment]
+        Flop.count = Counter()
+        kernel._run_steps(model, ws, _flops(st.body), _flops(st.hinge), _flops(st.platform),
+                          Flop(c.dt), Flop(c.beta), Flop(c.gamma), sim.iterations,
+                          _flops(poses), _flops(forces), np.full(steps, -1, dtype=np.int64),
+                          _flops(np.zeros((0, len(sim.names)))),
+                          _flops(np.zeros((0,) + sim.last.states.shape)), Flop(1e9))
+    finally:
+        for name, f in dispatchers.items():
+            setattr(kernel, name, f)
+        kernel.math = saved_math
+    return Counter({k: v // steps for k, v in Flop.count.items()})
+
+
+# ------------------------------------------------------------------------ timing
+def us_per_step(backend: str, steps: int, repeat: int) -> float:
+    """Best of ``repeat`` runs of ``steps`` steps of the paper's case, microseconds."""
+    model = IsolatorModel().with_solver(dt=1e-4)
+    sim = Simulation(model, backend=backend)
+    sim.run(t_end=sim.time + 10 * 1e-4)      # compile (or load) outside the timing
+    best = math.inf
+    for _ in range(repeat):
+        start = time.perf_counter()
+        sim.run(t_end=sim.time + steps * 1e-4)
+        best = min(best, time.perf_counter() - start)
+    return best / steps * 1e6
+
+
+def command(t_end: float) -> list[str]:
+    script = shutil.which("isolator-tmm")
+    head = [script] if script else [sys.executable, "-m", "isolator_tmm"]
+    return [*head, "simulate", "--t-end", f"{t_end:g}"]
+
+
+def wall(argv: list[str], env: dict[str, str]) -> float:
+    start = time.perf_counter()
+    subprocess.run(argv, check=True, capture_output=True, env=env, cwd=ROOT)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=5000, help="numba steps per timing")
+    parser.add_argument("--numpy-steps", type=int, default=200, help="numpy steps per timing")
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--t-end", type=float, default=10.0, help="simulated s of the process")
+    parser.add_argument("--cold", action="store_true",
+                        help="also time a start with an empty numba cache")
+    args = parser.parse_args()
+
+    t_numba = us_per_step("numba", args.steps, args.repeat)
+    t_numpy = us_per_step("numpy", args.numpy_steps, args.repeat)
+    sim = Simulation(IsolatorModel().with_solver(dt=1e-4))
+    sim.run(t_end=0.01)                       # a state in motion, not the static one
+    ops = count_flops(sim)
+    flops = ops["arith"] + ops["sqrt"]
+    print("paper case, dt = 1e-4 s, 2 passes per step")
+    print(f"{'backend':10s} {'us/step':>10s} {'x numba':>9s}")
+    print(f"{'numba':10s} {t_numba:10.2f} {1.0:9.1f}")
+    print(f"{'numpy':10s} {t_numpy:10.1f} {t_numpy / t_numba:9.1f}")
+    print(f"floating-point operations per compiled step: {flops} (+ - * / and sqrt; "
+          f"plus {ops['transcendental']} sin/cos/atan2/asin/hypot calls)")
+    print(f"numba: {flops / (t_numba * 1e-6) / 1e9:.2f} GFLOP/s")
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    argv = command(args.t_end)
+    wall(argv, env)                           # warm the cache
+    warm = min(wall(argv, env) for _ in range(args.repeat))
+    start_up = min(wall(command(1e-4), env) for _ in range(args.repeat))
+    imports = min(wall([sys.executable, "-c", "import isolator_tmm.cli, "
+                        "isolator_tmm.simulation, isolator_tmm.kernel"], env)
+                  for _ in range(args.repeat))
+    print(f"'{' '.join(Path(a).name if i == 0 else a for i, a in enumerate(argv))}': "
+          f"{warm:.2f} s wall, warm cache "
+          f"({args.t_end / 1e-4:.0f} steps; {args.t_end / warm:.1f} simulated s per s)")
+    print(f"  start-up (same command, one step): {start_up:.2f} s, of which imports "
+          f"{imports:.2f} s")
+    if args.cold:
+        with tempfile.TemporaryDirectory() as cache:
+            cold = wall(command(1e-4), {**env, "NUMBA_CACHE_DIR": cache})
+        print(f"  start-up with an empty numba cache (compiles): {cold:.1f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,248 @@
+"""The compiled kernel (backend "numba") against the numpy reference (backend "numpy").
+
+How close the two can be is set by the numpy path itself: its outputs move by the amounts
+below when its start state is perturbed by one unit in the last place (measured over
+three random perturbations, 0.05 s of the paper's case at dt = 1e-4 s; max difference /
+peak-to-peak). Round-off in the absolute positions (0.1 m) enters the Newmark velocity
+2 (u_n - u_{n-1}) / dt and acceleration 4 (u_n - u_{n-1}) / dt^2 - ..., the trapezoidal rule
+does not dissipate it, and the stiff hinges (1e7 N/m, ~1.6 kHz) pass it to the forces:
+
+    platform x, y, z     1.6e-9 .. 1.5e-8     strokes           7e-8 .. 1.9e-7
+    platform rx, ry      2.1e-7 .. 1.1e-6     branch forces     1.6e-7 .. 3.2e-7
+    platform rz          4.8e-6 (ptp 3e-7)    base forces       7.7e-8 .. 1.3e-6
+
+The kernel differs from numpy by less than that everywhere (measured 6.7e-10 .. 2.9e-6, the
+same pattern), so the tolerances are ten times the numpy path's own noise. On one body on
+one hinge, with no such cancellations, both agree to 1e-10 (measured <= 6e-11) and the
+tolerance is 1e-9. A single pass, which has no time history to amplify round-off, agrees
+to 4e-9 of each quantity's largest value where numpy against itself moves by 2.8e-9.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_closed_form import single_hinge_layout
+
+from isolator_tmm import simulation
+from isolator_tmm.assembly import Estimate, History, run_pass
+from isolator_tmm.excitation import BaseMotion, HarmonicBaseMotion
+from isolator_tmm.layout import Branch, Layout, cylinder, three_upu_layout
+from isolator_tmm.model import Geometry, IsolatorModel, Motor
+from isolator_tmm.newmark import newmark_history, newmark_predictor
+from isolator_tmm.simulation import Simulation, SimulationError, solve_static
+
+kernel = pytest.importorskip("isolator_tmm.kernel")
+
+T_END = 0.05
+# ten times the numpy path's own round-off noise (module docstring), of peak-to-peak
+PAPER_TOLERANCE = {
+    "platform_x": 2e-7, "platform_y": 2e-7, "platform_z": 2e-7,
+    "platform_rx": 1e-5, "platform_ry": 1e-5, "platform_rz": 5e-5,
+    **{f"branch{i}_stroke": 2e-6 for i in (1, 2, 3)},
+    **{f"branch{i}_force": 3e-6 for i in (1, 2, 3)},
+    "base_force_x": 1.5e-5, "base_force_y": 1.5e-5, "base_force_z": 1.5e-5,
+}
+
+
+def paper_model() -> IsolatorModel:
+    return IsolatorModel().with_solver(dt=1e-4)
+
+
+def one_hinge(backend: str) -> Simulation:
+    """One body on one hinge (test_closed_form), moved along all six axes at once."""
+    k = np.array([4e4, 5e4, 6e4, 80.0, 90.0, 100.0])
+    c = np.array([6.0, 7.0, 8.0, 0.02, 0.03, 0.04])
+    layout = single_hinge_layout(k, c, 0.7, np.diag([2e-3, 3e-3, 4e-3]), height=0.05)
+    base = HarmonicBaseMotion((1e-3, 2e-3, 1e-3, 1e-2, 5e-3, 1e-2), 2 * math.pi * 15.0,
+                              phase=(0.0, 1.0, 2.0, 0.5, 1.5, 2.5))
+    return Simulation(paper_model(), base, layout=layout, backend=backend)
+
+
+def relative_differences(a: simulation.SimulationResult, b: simulation.SimulationResult
+                         ) -> dict[str, float]:
+    assert a.names == b.names
+    np.testing.assert_array_equal(a.time, b.time)
+    return {n: float(np.max(np.abs(a.outputs[n] - b.outputs[n])) / np.ptp(b.outputs[n]))
+            for n in a.names}
+
+
+@pytest.fixture(scope="module")
+def paper_runs() -> tuple[simulation.SimulationResult, simulation.SimulationResult]:
+    return (Simulation(paper_model(), backend="numba").run(t_end=T_END),
+            Simulation(paper_model(), backend="numpy").run(t_end=T_END))
+
+
+def test_default_backend_is_numba() -> None:
+    assert simulation.default_backend() == "numba"
+    assert Simulation(paper_model()).backend == "numba"
+
+
+def test_unknown_backend_is_refused() -> None:
+    with pytest.raises(ValueError, match="backend"):
+        Simulation(paper_model(), backend="fortran")
+
+
+def mixed_layout() -> tuple[IsolatorModel, Layout]:
+    """Four branches, the third a hinge - body - hinge chain: any n, any chain length."""
+    model = IsolatorModel(geometry=replace(Geometry(), joint_angles_deg=(90.0, 180.0, 270.0,
+                                                                        0.0)),
+                          motor=replace(Motor(), actuator_force=(0.0,) * 4))
+    layout = three_upu_layout(model)
+    leg = layout.branches[2]
+    whole = cylinder("whole", 0.02, float(np.linalg.norm(leg.upper_point - leg.lower_point)),
+                     7830.0, leg.hinges[0].frame, 0.5 * (leg.lower_point + leg.upper_point))
+    short = Branch("short", leg.lower_point, leg.upper_point,
+                   (leg.hinges[0], replace(leg.hinges[2], actuator=2)), (whole,), motor_index=1)
+    branches = (*layout.branches[:2], short, layout.branches[3])
+    return model.with_solver(dt=1e-4), replace(layout, branches=branches)
+
+
+@pytest.mark.parametrize("case", ["paper", "mixed"])
+def test_one_pass_matches_assembly_run_pass(case: str) -> None:
+    if case == "paper":
+        sim = Simulation(paper_model(), backend="numpy")
+    else:
+        model, layout = mixed_layout()
+        sim = Simulation(model, layout=layout, backend="numpy")
+    for _ in range(30):
+        sim.step()
+    c, st = sim.coefficients, sim.state
+    body_b, body_h = newmark_history(c, *np.moveaxis(st.body, 1, 0))
+    _, hinge_h = newmark_history(c, *np.moveaxis(st.hinge, 1, 0))
+    plat_b, plat_h = newmark_history(c, *st.platform)
+    body_p = newmark_predictor(c, *np.moveaxis(st.body, 1, 0))
+    hinge_p = newmark_predictor(c, *np.moveaxis(st.hinge, 1, 0))
+    est = Estimate(sim.last.states, body_p[:, 3:], hinge_p[:, :3], hinge_p[:, 3:],
+                   newmark_predictor(c, *st.platform)[3:])
+    hist = History(body_b, body_h, hinge_h, plat_b, plat_h)
+    t = sim.time + c.dt
+    args = (sim.data, est, hist, c.a0, c.a1, sim.base.pose(t), sim._forces(t))
+    ref, got = run_pass(*args), kernel.run_pass(*args)
+    np.testing.assert_array_equal(np.isnan(got.states), np.isnan(ref.states))
+    for name in ("body_u", "hinge_u", "platform_u", "bottom_loads", "states"):
+        a, b = getattr(got, name), getattr(ref, name)
+        assert np.nanmax(np.abs(a - b)) < 2e-8 * np.nanmax(np.abs(b)), name
+
+
+def test_mixed_layout_run_matches_numpy() -> None:
+    model, layout = mixed_layout()
+    a = Simulation(model, layout=layout).run(t_end=0.02)
+    b = Simulation(model, layout=layout, backend="numpy").run(t_end=0.02)
+    # measured numpy against itself after a 1-ulp perturbation: at most 3.9e-6 (base_force_z),
+    # the kernel at most 3.4e-6; ten times the largest
+    for name, diff in relative_differences(a, b).items():
+        assert diff < 4e-5, (name, diff)
+
+
+def test_static_equilibrium_matches_numpy() -> None:
+    sim = Simulation(paper_model(), backend="numba")
+    ref = solve_static(sim.data, sim.base.pose(0.0), np.zeros(3))
+    for name in ("body_u", "hinge_u", "platform_u", "bottom_loads"):
+        a, b = getattr(sim.last, name), getattr(ref, name)
+        assert np.max(np.abs(a - b)) < 1e-10 * np.max(np.abs(b)), name
+
+
+def test_paper_case_matches_numpy(paper_runs) -> None:  # type: ignore[no-untyped-def]
+    numba_run, numpy_run = paper_runs
+    diffs = relative_differences(numba_run, numpy_run)
+    assert set(diffs) == set(PAPER_TOLERANCE)
+    for name, diff in diffs.items():
+        assert diff < PAPER_TOLERANCE[name], (name, diff)
+
+
+def test_one_hinge_matches_numpy_to_1e_9() -> None:
+    diffs = relative_differences(one_hinge("numba").run(t_end=T_END),
+                                 one_hinge("numpy").run(t_end=T_END))
+    for name, diff in diffs.items():
+        assert diff < 1e-9, (name, diff)
+
+
+def test_step_and_run_take_the_same_path() -> None:
+    stepped, ran = Simulation(paper_model()), Simulation(paper_model())
+    for _ in range(25):
+        out = stepped.step()
+    res = ran.run(t_end=25 * 1e-4, output_interval=1e-4)
+    assert stepped.time == ran.time and stepped.step_count == ran.step_count == 25
+    assert out == ran.current_outputs
+    assert [res.outputs[n][-1] for n in res.names] == list(out.values())
+    for name in ("body", "hinge", "platform"):
+        np.testing.assert_array_equal(getattr(stepped.state, name), getattr(ran.state, name))
+    np.testing.assert_array_equal(stepped.last.states, ran.last.states)
+
+
+def test_run_records_the_same_samples_and_states_as_numpy() -> None:
+    a = Simulation(paper_model()).run(t_end=3e-3, output_interval=1e-3, record_states=True)
+    b = Simulation(paper_model(), backend="numpy").run(t_end=3e-3, output_interval=1e-3,
+                                                        record_states=True)
+    np.testing.assert_array_equal(a.time, b.time)
+    assert a.states is not None and b.states is not None
+    assert a.states.shape == b.states.shape
+    np.testing.assert_array_equal(np.isnan(a.states), np.isnan(b.states))
+    # of each block's largest value; measured 2e-11, 4e-9, 1.1e-6, 1.2e-6: the loads
+    # carry the force noise of the module docstring
+    for rows, tolerance in ((slice(0, 3), 2e-10), (slice(3, 6), 4e-8), (slice(6, 9), 1e-5),
+                            (slice(9, 12), 1e-5)):
+        diff = np.nanmax(np.abs(a.states[..., rows] - b.states[..., rows]))
+        assert diff < tolerance * np.nanmax(np.abs(b.states[..., rows])), rows
+
+
+def test_time_varying_forces_match_numpy() -> None:
+    def forces(t: float) -> np.ndarray:
+        return np.array([5.0 * math.sin(40.0 * t), -3.0, 2.0 * t])
+
+    # the tolerances hold for runs of T_END: a shorter run has a smaller peak-to-peak
+    a = Simulation(paper_model(), actuator=forces).run(t_end=T_END)
+    b = Simulation(paper_model(), actuator=forces, backend="numpy").run(t_end=T_END)
+    for name, diff in relative_differences(a, b).items():
+        assert diff < PAPER_TOLERANCE[name], (name, diff)
+
+
+class NanAfter(BaseMotion):
+    """The paper's motion until t_bad, then a non-finite pose."""
+
+    def __init__(self, t_bad: float) -> None:
+        self.t_bad = t_bad
+        self.inner = HarmonicBaseMotion((0.01, 0.01, 0.01, 0, 0, 0), 2 * math.pi * 6.0)
+
+    def pose(self, t: float) -> np.ndarray:
+        return self.inner.pose(t) * (np.nan if t > self.t_bad else 1.0)
+
+    def velocity(self, t: float) -> np.ndarray:
+        return self.inner.velocity(t)
+
+    def acceleration(self, t: float) -> np.ndarray:
+        return self.inner.acceleration(t)
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_non_finite_state_stops_at_the_last_good_step(backend: str) -> None:
+    sim = Simulation(paper_model(), NanAfter(1.05e-3), backend=backend)
+    with pytest.raises(SimulationError, match="non-finite state at t = 0.0011"):
+        sim.run(t_end=0.01)
+    assert sim.step_count == 10 and abs(sim.time - 1e-3) < 1e-12
+    assert np.all(np.isfinite(sim.state.body)) and np.all(np.isfinite(sim.last.states[
+        ~np.isnan(sim.last.states)]))
+
+
+def test_second_process_loads_the_compiled_code_from_the_cache() -> None:
+    script = (
+        "from isolator_tmm.model import IsolatorModel\n"
+        "from isolator_tmm.simulation import Simulation\n"
+        "from isolator_tmm import kernel\n"
+        "Simulation(IsolatorModel()).run(t_end=1e-3)\n"
+        "s = kernel._run_steps.stats\n"
+        "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))\n")
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
+    for _ in range(2):   # the first may compile and write the cache, the second must load
+        done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                              env=env, timeout=600, check=True)
+    hits, misses = map(int, done.stdout.split())
+    assert hits == 1 and misses == 0
