@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.interpolate import CubicSpline
 
 Array = NDArray[np.float64]
 
@@ -96,6 +95,9 @@ class SampledBaseMotion(BaseMotion):
             raise ValueError(f"poses: expected shape ({t.size}, 6), got {p.shape}")
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(p))):
             raise ValueError("times and poses must be finite")
+        # imported here: scipy.interpolate costs every command-line start ~0.3 s
+        from scipy.interpolate import CubicSpline
+
         self._spline = CubicSpline(t, p, axis=0)
 
     def pose(self, t: float) -> Array:
