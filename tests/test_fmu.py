@@ -330,7 +330,9 @@ def test_fmu_runs_without_matplotlib_numba_or_isolator_tmm(fmu_path: Path,
         import fmpy
         r = fmpy.simulate_fmu({str(fmu_path)!r}, stop_time=0.002, output_interval=0.001)
         assert abs(r["platform_z"][-1] - 0.0911) < 1e-3, r["platform_z"]
-        loaded = sorted(m for m in sys.modules if "isolator_tmm" in m and sys.modules[m])
+        # an editable install adds a finder module whose name holds the package name
+        loaded = sorted(m for m in sys.modules if sys.modules[m]
+                        and m.split(".")[0].endswith("isolator_tmm"))
         assert loaded and all(m.startswith("_isolator3upu_") for m in loaded), loaded
         assert not any(m.startswith(("matplotlib.", "numba.")) for m in sys.modules)
         print("ok")
