@@ -30,3 +30,13 @@ def tmm_run():  # type: ignore[no-untyped-def]
         return _RUNS[case]
 
     return get
+
+
+def assert_one_line_error(err: str, *needles: str) -> None:
+    """A user mistake ends as one stderr line naming it, never a traceback."""
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("isolator-tmm: error: ")
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[0], lines[0]

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import assert_one_line_error
 
 from isolator_tmm.cli import main
 from isolator_tmm.layout import output_names, three_upu_layout
@@ -31,14 +32,6 @@ def _write(path: Path, text: str) -> Path:
     path.write_text(text, encoding="utf-8", errors="surrogateescape")
     return path
 
-
-def _assert_one_line_error(err: str, *needles: str) -> None:
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("isolator-tmm: error: ")
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in lines[0]
 
 
 # (argv after the command, files to create in tmp_path, words the error line must hold)
@@ -82,7 +75,7 @@ def test_bad_simulate_input_is_one_line_exit_2_and_no_file(
     status, out, err = _run(["simulate", *args, "--out", "r.csv", "--plot", "r.png"]
                             if "--out" not in args else ["simulate", *args], capsys)
     assert status == 2
-    _assert_one_line_error(err, *needles)
+    assert_one_line_error(err, *needles)
     assert out == ""
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(files)
 
@@ -95,7 +88,7 @@ def test_bad_command_line_is_one_line_exit_2(argv: list[str],
                                              capsys: pytest.CaptureFixture[str]) -> None:
     status, out, err = _run(argv, capsys)
     assert status == 2
-    _assert_one_line_error(err)
+    assert_one_line_error(err)
     assert out == ""
 
 
@@ -128,7 +121,7 @@ def test_solver_failure_is_one_line_exit_1_and_no_file(
     status, out, err = _run(["simulate", "--out", str(tmp_path / "r.csv"),
                              "--plot", str(tmp_path / "r.png")], capsys)
     assert status == 1
-    _assert_one_line_error(err, "simulation failed", "non-finite state")
+    assert_one_line_error(err, "simulation failed", "non-finite state")
     assert list(tmp_path.iterdir()) == []
 
 

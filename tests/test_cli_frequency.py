@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import assert_one_line_error
 
 from isolator_tmm.cli import main
 from isolator_tmm.layout import three_upu_layout
@@ -29,14 +30,6 @@ def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str,
     out, err = capsys.readouterr()
     return status, out, err
 
-
-def _assert_one_line_error(err: str, *needles: str) -> None:
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("isolator-tmm: error: ")
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in lines[0], lines[0]
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +120,7 @@ def test_bad_frf_input_is_one_line_exit_2_and_no_file(
     extra = [] if "--out" in args else ["--out", "frf.csv", "--plot", "bode.png"]
     status, out, err = _run(["frf", *args, *extra], capsys)
     assert status == 2
-    _assert_one_line_error(err, *needles)
+    assert_one_line_error(err, *needles)
     assert out == "" and list(tmp_path.iterdir()) == []
 
 
@@ -175,7 +168,7 @@ def test_bad_sweep_input_is_one_line_exit_2_and_no_file(
     extra = [] if "--plot" in args else ["--out", "s.csv", "--plot", "s.png"]
     status, out, err = _run(["sweep", *args, *extra], capsys)
     assert status == 2
-    _assert_one_line_error(err, *needles)
+    assert_one_line_error(err, *needles)
     assert out == "" and list(tmp_path.iterdir()) == []
 
 
@@ -221,7 +214,7 @@ def test_bad_calibrate_input_is_one_line_exit_2_and_no_file(
     extra = [] if "--save" in args else ["--save", "fit.toml"]
     status, out, err = _run(["calibrate", *args, *extra], capsys)
     assert status == 2
-    _assert_one_line_error(err, *needles)
+    assert_one_line_error(err, *needles)
     assert out == "" and list(tmp_path.iterdir()) == []
 
 
@@ -230,7 +223,7 @@ def test_module_entry_point_refuses_without_traceback(tmp_path: Path) -> None:
                            "--out", str(tmp_path / "f.csv")],
                           capture_output=True, text=True, check=False)
     assert proc.returncode == 2
-    _assert_one_line_error(proc.stderr, "--points")
+    assert_one_line_error(proc.stderr, "--points")
     assert list(tmp_path.iterdir()) == []
 
 
