@@ -42,11 +42,6 @@ Array = NDArray[np.float64]
 R, TH, M, Q, ONE = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), 12
 
 
-def state_vector(r: Array, theta: Array, m: Array, q: Array) -> Array:
-    """Assemble z = [r, theta, m, q, 1] (13,)."""
-    return np.concatenate([r, theta, m, q, [1.0]])
-
-
 # ---------------------------------------------------------------------------- base
 
 

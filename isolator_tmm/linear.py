@@ -134,12 +134,6 @@ def harmonic_system(eq: Equilibrium, s: complex) -> HarmonicSystem:
                           bottom_pose, hinges, el.lever(plin, d.platform_l_ic))
 
 
-def boundary_determinant(system: HarmonicSystem) -> complex:
-    """det of the equilibrated D(s) with fixed (s-independent-in-form) scaling."""
-    rows, cols = equilibrate(np.abs(system.matrix))
-    return complex(np.linalg.det(rows[:, None] * system.matrix * cols[None, :]))
-
-
 def harmonic_response(eq: Equilibrium, s: complex) -> CArray:
     """Output amplitudes per unit base pose amplitude at s: (outputs, 6) complex.
 
@@ -235,12 +229,6 @@ def platform_shape(eq: Equilibrium, system: HarmonicSystem, loads: CArray) -> CA
 def _scaled_matrix(eq: Equilibrium, s: complex, scale: tuple[Array, Array]) -> CArray:
     rows, cols = scale
     return rows[:, None] * harmonic_system(eq, s).matrix * cols[None, :]
-
-
-def _smallest_singular(eq: Equilibrium, s: complex, scale: tuple[Array, Array]
-                       ) -> tuple[float, CArray]:
-    _, sv, vh = np.linalg.svd(_scaled_matrix(eq, s, scale))
-    return float(sv[-1]), vh[-1].conj()
 
 
 def _newton_polish(eq: Equilibrium, s: complex, scale: tuple[Array, Array],

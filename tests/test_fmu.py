@@ -502,6 +502,18 @@ def _run(inst: Instance, n: int = 8, h: float = 1e-3) -> np.ndarray:
     return np.array(out)
 
 
+def _interleaved(a: Any, b: Any, steps: int = 8) -> dict[str, list[list[float]]]:
+    """Step two started instances in turn on the paper motion, 1 ms steps; free both."""
+    rows: dict[str, list[list[float]]] = {"a": [], "b": []}
+    for k in range(steps):
+        for name, inst in (("a", a), ("b", b)):
+            assert inst.step(1e-3, **dict(zip(BASE, MOTION.pose(k * 1e-3), strict=True))) == 0
+            rows[name].append(inst.get())
+    a.free()
+    b.free()
+    return rows
+
+
 def test_two_instances_do_not_interfere(unzipped: str, description: Any) -> None:
     solo = {}
     for k in (9830.0, 72500.0):
@@ -513,13 +525,7 @@ def test_two_instances_do_not_interfere(unzipped: str, description: Any) -> None
     b = Instance(unzipped, description, name="b")
     a.start(dt=2e-4, k_axial=9830.0)
     b.start(dt=2e-4, k_axial=72500.0)
-    rows: dict[str, list[list[float]]] = {"a": [], "b": []}
-    for k in range(8):
-        for name, inst in (("a", a), ("b", b)):
-            assert inst.step(1e-3, **dict(zip(BASE, MOTION.pose(k * 1e-3), strict=True))) == 0
-            rows[name].append(inst.get())
-    a.free()
-    b.free()
+    rows = _interleaved(a, b)
     np.testing.assert_array_equal(np.array(rows["a"]), solo[9830.0])
     np.testing.assert_array_equal(np.array(rows["b"]), solo[72500.0])
     assert not np.allclose(solo[9830.0], solo[72500.0])
@@ -543,13 +549,7 @@ def test_two_different_fmu_files_do_not_interfere(fmu_path: Path, unzipped: str,
     b = Instance(other_dir, other_description, name="b")
     a.start(dt=2e-4)
     b.start(dt=2e-4)
-    rows: dict[str, list[list[float]]] = {"a": [], "b": []}
-    for k in range(8):
-        for name, inst in (("a", a), ("b", b)):
-            assert inst.step(1e-3, **dict(zip(BASE, MOTION.pose(k * 1e-3), strict=True))) == 0
-            rows[name].append(inst.get())
-    a.free()
-    b.free()
+    rows = _interleaved(a, b)
     slaves = {m for m in sys.modules if m.startswith("isolator3upu_")}
     assert len(slaves) >= 2, slaves
     for name, k in (("a", 9830.0), ("b", 72500.0)):
