@@ -21,7 +21,7 @@ from .assembly import AssemblyData, PassResult, assembly_data, equilibrate
 from .layout import Layout, output_names, three_upu_layout
 from .model import IsolatorModel
 from .rotation import angular_velocity_matrix, rotation_matrix, skew
-from .simulation import solve_static
+from .simulation import model_actuator_forces, solve_static
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -49,9 +49,7 @@ def equilibrium(model: IsolatorModel, layout: Layout | None = None,
     layout = layout if layout is not None else three_upu_layout(model)
     data = assembly_data(layout)
     pose = np.zeros(6) if base_pose is None else np.asarray(base_pose, dtype=float)
-    n = data.n_branches
-    given = np.asarray(model.motor.actuator_force, dtype=float)
-    forces = given if given.shape == (n,) else np.zeros(n)
+    forces = model_actuator_forces(model, data.n_branches)
     return Equilibrium(data, solve_static(data, pose, forces), pose, forces)
 
 

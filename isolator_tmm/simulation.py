@@ -101,6 +101,13 @@ class ElementState:
     platform: Array = field(default_factory=lambda: np.zeros((3, 6)))
 
 
+def model_actuator_forces(model: IsolatorModel, n_branches: int) -> Array:
+    """The model's constant actuator forces (N), or zeros for a layout not built from
+    the model that has another number of branches."""
+    given = np.asarray(model.motor.actuator_force, dtype=float)
+    return given if given.shape == (n_branches,) else np.zeros(n_branches)
+
+
 def _check_solvable(data: AssemblyData, a1: float, static: bool) -> None:
     eff = data.hinge_stiffness + (0.0 if static else a1) * data.hinge_damping
     bad = np.argwhere(eff <= 0.0)
@@ -189,10 +196,7 @@ class Simulation:
         # forces known to be constant need no call per step on the compiled path
         self._constant_forces: Array | None = None
         if actuator is None:
-            # a layout not built from the model may have another number of branches
-            given = np.asarray(model.motor.actuator_force, dtype=float)
-            n = self.data.n_branches
-            self._constant_forces = given if given.shape == (n,) else np.zeros(n)
+            self._constant_forces = model_actuator_forces(model, self.data.n_branches)
             actuator = constant_forces(self._constant_forces)
         self.actuator = actuator
         self.backend = default_backend() if backend is None else backend
@@ -507,6 +511,6 @@ def static_equilibrium(model: IsolatorModel, base_pose: Array | None = None,
     layout = layout if layout is not None else three_upu_layout(model)
     data = assembly_data(layout)
     pose = np.zeros(6) if base_pose is None else np.asarray(base_pose, dtype=float)
-    forces = np.asarray(model.motor.actuator_force, dtype=float)
+    forces = model_actuator_forces(model, data.n_branches)
     res = solve_static(data, pose, forces)
     return outputs_of(data, res, np.zeros((len(data.hinge_frames), 6)), forces)
