@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from isolator_tmm.excitation import paper_base_motion
-from isolator_tmm.layout import three_upu_layout
+from isolator_tmm.layout import build_layout
 from isolator_tmm.model import IsolatorModel
 from isolator_tmm.simulation import simulate
 
@@ -36,7 +36,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1)
     args = parser.parse_args()
     model = IsolatorModel().with_solver(dt=args.dt, t_end=args.t_end)
-    layout = three_upu_layout(model)
+    layout = build_layout(model)
     base = paper_base_motion()
     rows = []
     t_tmm, tmm = best_time(lambda: simulate(model), args.repeat)

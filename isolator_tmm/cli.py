@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, NoReturn
 import numpy as np
 
 from . import __version__
+from .description import PRESET_NAMES, preset_model
 from .excitation import paper_base_motion
 from .fmu_build import add_build_fmu_command
 from .io import write_csv
@@ -64,8 +65,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     model_options = _ArgumentParser(add_help=False)
     group = model_options.add_argument_group("model")
-    group.add_argument("--config", metavar="FILE.toml", type=Path,
-                       help="model description (TOML); default: the MODEL.md benchmark")
+    choice = group.add_mutually_exclusive_group()
+    choice.add_argument("--model", choices=PRESET_NAMES, default=None,
+                        help="built-in isolator: 3upu (MODEL.md, the default) or hexapod "
+                             "(the cubic 6-UPS of HEXAPOD.md)")
+    choice.add_argument("--config", metavar="FILE.toml", type=Path,
+                        help="model description (TOML), with either layout; "
+                             "default: --model 3upu")
     group.add_argument("--k-axial", metavar="N/m", type=float,
                        help="motor axial stiffness, overrides motor.k_axial")
     group.add_argument("--c-axial", metavar="N*s/m", type=float,
@@ -457,7 +463,10 @@ def model_from_args(args: argparse.Namespace) -> IsolatorModel:
     The overrides go through IsolatorModel.with_* so that a refused value is reported
     under its config key (e.g. motor.k_axial), the same name a config file uses.
     """
-    model = load_model(args.config) if args.config is not None else IsolatorModel()
+    if args.config is not None:
+        model = load_model(args.config)
+    else:
+        model = preset_model(args.model or "3upu")
     motor = _given(args, "k_axial", "c_axial")
     if motor:
         model = model.with_motor(**motor)

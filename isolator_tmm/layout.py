@@ -3,8 +3,9 @@
 A :class:`Layout` is what every solver of the project consumes (the DT-TMM, the
 Newton-Euler reference, the Exudyn model): a prescribed base, a free platform with one
 input per branch, and branches of hinge - body - hinge - body - hinge (paper Fig. 4).
-Nothing here is specific to three branches; the 3-UPU is one preset built by
-:func:`three_upu_layout`.
+Nothing here is specific to the 3-UPU: :func:`build_layout` turns any
+:class:`~isolator_tmm.description.LayoutDescription` (the model's [layout], or the
+parametric 3-UPU of its [geometry]) into bodies and hinges.
 
 Every body frame is parallel to the inertial frame in the reference configuration, so
 all angles start at zero, far from the Euler-angle singularity.
@@ -18,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .model import Hinge, IsolatorModel
+from .description import LayoutDescription, Plate, three_upu_description
+from .model import IsolatorModel, ModelError
 
 Array = NDArray[np.float64]
 
@@ -134,41 +136,57 @@ def branch_frame(lower: Array, upper: Array, x_hint: Array | None = None) -> Arr
     x = np.cross([0.0, 0.0, 1.0], z) if x_hint is None else np.asarray(x_hint, float)
     x = x - z * (x @ z)
     if np.linalg.norm(x) < 1e-12:
-        raise ValueError("leg is vertical: give an x_l direction for its hinge frame")
+        raise ValueError("leg is vertical: give an x_l direction (x_axis) for its hinge frame")
     x = x / np.linalg.norm(x)
     return np.column_stack([x, np.cross(z, x), z])
 
 
-def hinge_values(h: Hinge) -> tuple[Array, Array]:
-    """(stiffness, damping) 6-vectors, translation then rotation, of a Hinge."""
-    k = np.array([*h.k_translation, *h.k_rotation], dtype=float)
-    c = np.array([*h.c_translation, *h.c_rotation], dtype=float)
-    return k, c
+def model_description(model: IsolatorModel) -> LayoutDescription:
+    """The model's [layout], or the parametric 3-UPU of its [geometry] when it has none."""
+    if model.layout is not None:
+        return model.layout
+    return three_upu_description(model.geometry, model.lower_hinge, model.upper_hinge)
 
 
-def three_upu_layout(model: IsolatorModel) -> Layout:
-    """The 3-UPU of MODEL.md (any number of branches at the given joint angles)."""
-    g = model.geometry
-    r_b, r_p = g.lower_side / math.sqrt(3.0), g.upper_side / math.sqrt(3.0)
-    h0 = math.sqrt(g.branch_length**2 - (r_b - r_p) ** 2)
-    base = triangle_plate("lower_platform", g.lower_side, g.lower_thickness, g.density,
-                          np.array([0.0, 0.0, -0.5 * g.lower_thickness]))
-    platform = triangle_plate("upper_platform", g.upper_side, g.upper_thickness,
-                              g.density, np.array([0.0, 0.0, h0 + 0.5 * g.upper_thickness]))
+def _plate_body(name: str, plate: Plate, points: Array, below: bool) -> RigidBodySpec:
+    """A platform body: the triangle centred on its joint points, or explicit values."""
+    if plate.mass is not None:
+        return RigidBodySpec(name, plate.mass, np.array(plate.inertia, dtype=float),
+                             np.array(plate.com, dtype=float))
+    centre = points.mean(axis=0)
+    centre[2] += -0.5 * plate.thickness if below else 0.5 * plate.thickness
+    return triangle_plate(name, plate.side, plate.thickness, plate.density, centre)
+
+
+def build_layout(model: IsolatorModel) -> Layout:
+    """Bodies, hinges and branches of any described isolator (paper Fig. 4 per leg).
+
+    Every leg is hinge - motor half - motor hinge - motor half - hinge, with the model's
+    [motor] values; leg i drives actuator force i. Hinge frames: z_l along the leg,
+    x_l from the leg's x_axis hint or unit(e_z x z_l) (HEXAPOD.md).
+    """
+    desc = model_description(model)
+    lower_names = sorted({leg.lower for leg in desc.legs})
+    upper_names = sorted({leg.upper for leg in desc.legs})
+    base = _plate_body("lower_platform", desc.lower_plate,
+                       np.array([desc.point(n) for n in lower_names]), below=True)
+    platform = _plate_body("upper_platform", desc.upper_plate,
+                           np.array([desc.point(n) for n in upper_names]), below=False)
     m = model.motor
     motor_k = np.array([m.k_lateral, m.k_lateral, m.k_axial, *m.k_rotation], dtype=float)
     motor_c = np.array([m.c_lateral, m.c_lateral, m.c_axial, *m.c_rotation], dtype=float)
-    lower_k, lower_c = hinge_values(model.lower_hinge)
-    upper_k, upper_c = hinge_values(model.upper_hinge)
     branches = []
-    for i, angle in enumerate(np.radians(g.joint_angles_deg)):
-        radial = np.array([math.cos(angle), math.sin(angle), 0.0])
-        lower = r_b * radial
-        upper = r_p * radial + np.array([0.0, 0.0, h0])
-        frame = branch_frame(lower, upper, np.array([-math.sin(angle), math.cos(angle), 0]))
+    for i, leg in enumerate(desc.legs):
+        lower, upper = desc.point(leg.lower), desc.point(leg.upper)
+        hint = None if leg.x_axis is None else np.array(leg.x_axis, dtype=float)
+        try:
+            frame = branch_frame(lower, upper, hint)
+        except ValueError as exc:
+            raise ModelError(f"{desc.leg_label(i)}: {exc}") from None
         branches.append(make_branch(
-            f"branch{i + 1}", lower, upper, frame, (lower_k, lower_c),
-            (motor_k, motor_c), (upper_k, upper_c), g.motor_diameter, g.density, i))
+            f"branch{i + 1}", lower, upper, frame, desc.hinge(leg.lower_hinge).values(),
+            (motor_k, motor_c), desc.hinge(leg.upper_hinge).values(), desc.leg_diameter,
+            desc.leg_density, i))
     gravity = np.array([0.0, 0.0, -model.gravity.g if model.gravity.enabled else 0.0])
     return Layout(base, platform, tuple(branches), gravity)
 
@@ -201,3 +219,86 @@ def output_names(branch_count: int) -> list[str]:
     names += [f"branch{i + 1}_force" for i in range(branch_count)]
     names += ["base_force_x", "base_force_y", "base_force_z"]
     return names
+
+
+def _hinge_matrix(values: Array) -> Array:
+    return np.diag(values) if values.ndim == 1 else values
+
+
+def stiffness_matrix(layout: Layout) -> tuple[Array, list[str]]:
+    """Small-displacement static stiffness of the free bodies, base fixed, no preload.
+
+    Each free body has six coordinates (translation of its centre of mass, m; rotation
+    vector, rad). A hinge at point p with frame R and local stiffness K_h adds
+    B^T K_h B, where B maps the two bodies' coordinates to the local relative translation
+    and rotation at p: R^T (u_b + theta_b x (p - c_b) - u_a - theta_a x (p - c_a)) and
+    R^T (theta_b - theta_a). Returns K (6 n, 6 n; N/m, N, N m/rad) and one label per
+    body. Written from the hinge law alone, it shares no code with the transfer matrices.
+    """
+    bodies = layout.free_bodies
+    index = {id(b): i for i, b in enumerate(bodies)}
+    n = len(bodies)
+    k = np.zeros((6 * n, 6 * n))
+
+    def block(body: RigidBodySpec | None, p: Array) -> tuple[int, Array] | None:
+        if body is None:
+            return None
+        lever_skew = np.array([[0.0, -(p - body.com)[2], (p - body.com)[1]],
+                               [(p - body.com)[2], 0.0, -(p - body.com)[0]],
+                               [-(p - body.com)[1], (p - body.com)[0], 0.0]])
+        g = np.zeros((6, 6))
+        g[:3, :3] = np.eye(3)
+        g[:3, 3:] = -lever_skew          # theta x (p - c) = -(p - c)^ theta
+        g[3:, 3:] = np.eye(3)
+        return index[id(body)], g
+
+    for br in layout.branches:
+        chain: list[RigidBodySpec | None] = [None, *br.bodies, layout.platform]
+        for j, h in enumerate(br.hinges):
+            rot = np.zeros((6, 6))
+            rot[:3, :3] = h.frame.T
+            rot[3:, 3:] = h.frame.T
+            kh = _hinge_matrix(np.asarray(h.stiffness, dtype=float))
+            parts = []
+            for body, sign in ((chain[j], -1.0), (chain[j + 1], 1.0)):
+                got = block(body, h.position)
+                if got is not None:
+                    parts.append((got[0], sign * rot @ got[1]))
+            for ia, ba in parts:
+                for ib, bb in parts:
+                    k[6 * ia:6 * ia + 6, 6 * ib:6 * ib + 6] += ba.T @ kh @ bb
+    return k, [b.name for b in bodies]
+
+
+def check_holds(layout: Layout, leg_labels: list[str] | None = None,
+                length: float = 0.1) -> None:
+    """Refuse a mechanism: a free-body motion that no hinge spring resists (ModelError).
+
+    Rotations are scaled by ``length`` (m) so that all coordinates are in metres; a mode
+    whose stiffness is below 1e-10 of the stiffest is a mechanism. The message names the
+    leg whose bodies carry the mode, or says that the platform itself is free.
+    """
+    k, names = stiffness_matrix(layout)
+    scale = np.tile(np.array([1.0, 1.0, 1.0, length, length, length]), len(names))
+    ks = scale[:, None] * k * scale[None, :]
+    values, vectors = np.linalg.eigh(ks)
+    if values[0] > 1e-10 * max(values[-1], 1e-300):
+        return
+    mode = vectors[:, 0].reshape(-1, 6)
+    share = np.sum(mode**2, axis=1)
+    who = int(np.argmax(share))
+    labels = leg_labels or [br.name for br in layout.branches]
+    if who == len(names) - 1:
+        t, r = mode[who, :3], mode[who, 3:]
+        kind = (f"translation along {np.round(t / np.linalg.norm(t), 3).tolist()}"
+                if np.linalg.norm(t) >= np.linalg.norm(r) else
+                f"rotation about {np.round(r / np.linalg.norm(r), 3).tolist()}")
+        raise ModelError(f"layout: the legs cannot hold the upper platform: it has a "
+                         f"zero-stiffness mode ({kind}); stiffen the hinges or add legs")
+    offset = 0
+    for i, br in enumerate(layout.branches):
+        if who < offset + len(br.bodies):
+            raise ModelError(f"layout: {labels[i]} is a mechanism: its bodies move "
+                             "freely (a zero-stiffness mode, e.g. spin about the leg "
+                             "axis); give its hinges some stiffness in that direction")
+        offset += len(br.bodies)

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from . import elements as el
 from .assembly import AssemblyData, PassResult, assembly_data, equilibrate
-from .layout import Layout, output_names, three_upu_layout
+from .layout import Layout, build_layout, output_names
 from .model import IsolatorModel
 from .rotation import angular_velocity_matrix, rotation_matrix, skew
 from .simulation import model_actuator_forces, solve_static
@@ -46,7 +46,7 @@ class Equilibrium:
 def equilibrium(model: IsolatorModel, layout: Layout | None = None,
                 base_pose: Array | None = None) -> Equilibrium:
     """Static equilibrium of the model (gravity on as configured) for linearisation."""
-    layout = layout if layout is not None else three_upu_layout(model)
+    layout = layout if layout is not None else build_layout(model)
     data = assembly_data(layout)
     pose = np.zeros(6) if base_pose is None else np.asarray(base_pose, dtype=float)
     forces = model_actuator_forces(model, data.n_branches)

@@ -13,7 +13,12 @@ import math
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .description import LayoutDescription
 
 INF = math.inf
 
@@ -116,7 +121,12 @@ class Solver:
 
 @dataclass(frozen=True)
 class IsolatorModel:
-    """The whole description of a 3-UPU isolator; defaults are MODEL.md exactly."""
+    """The whole description of an isolator; defaults are the 3-UPU of MODEL.md exactly.
+
+    ``layout`` None means the parametric 3-UPU of ``geometry``, ``lower_hinge`` and
+    ``upper_hinge``; a :class:`~isolator_tmm.description.LayoutDescription` replaces all
+    three (platforms, joint points, legs and hinge types of any parallel isolator).
+    """
 
     geometry: Geometry = field(default_factory=Geometry)
     lower_hinge: Hinge = field(default_factory=Hinge)
@@ -124,10 +134,18 @@ class IsolatorModel:
     motor: Motor = field(default_factory=Motor)
     gravity: Gravity = field(default_factory=Gravity)
     solver: Solver = field(default_factory=Solver)
+    layout: LayoutDescription | None = None
 
     @property
     def branch_count(self) -> int:
+        if self.layout is not None:
+            return self.layout.branch_count
         return len(self.geometry.joint_angles_deg)
+
+    @property
+    def name(self) -> str:
+        """The layout's name: "3upu", "hexapod", or a described layout's own name."""
+        return "3upu" if self.layout is None else self.layout.name
 
     def with_motor(self, **changes: Any) -> IsolatorModel:
         """A copy with motor fields changed (k_axial=..., c_axial=...), validated."""
@@ -138,7 +156,9 @@ class IsolatorModel:
         return validate(replace(self, solver=replace(self.solver, **changes)))
 
 
-SECTIONS = tuple(f.name for f in fields(IsolatorModel))
+SECTIONS = tuple(f.name for f in fields(IsolatorModel) if f.name != "layout")
+#: sections that describe the parametric 3-UPU; a [layout] replaces them
+PARAMETRIC = ("geometry", "lower_hinge", "upper_hinge")
 
 
 def _check_number(where: str, value: Any, meta: dict[str, Any], integer: bool) -> None:
@@ -186,8 +206,8 @@ def validate(model: IsolatorModel) -> IsolatorModel:
     for key in ("k_rotation", "c_rotation"):
         if len(getattr(model.motor, key)) != 3:
             raise ModelError(f"motor.{key}: needs exactly 3 values (x_l, y_l, z_l)")
-    n = len(g.joint_angles_deg)
-    if n < 3:
+    n = model.branch_count
+    if model.layout is None and n < 3:
         raise ModelError(f"geometry.joint_angles_deg: needs at least 3 branches, got {n}")
     if len(model.motor.actuator_force) != n:
         raise ModelError(
@@ -195,7 +215,7 @@ def validate(model: IsolatorModel) -> IsolatorModel:
             f"got {len(model.motor.actuator_force)}"
         )
     r_b, r_p = g.lower_side / math.sqrt(3.0), g.upper_side / math.sqrt(3.0)
-    if abs(r_b - r_p) >= g.branch_length:
+    if model.layout is None and abs(r_b - r_p) >= g.branch_length:
         raise ModelError(
             f"geometry.branch_length = {g.branch_length!r}: must exceed the radial "
             f"offset |R_b - R_p| = {abs(r_b - r_p):.6g} m of the joint points"
@@ -212,6 +232,16 @@ def validate(model: IsolatorModel) -> IsolatorModel:
             f"solver.output_interval = {s.output_interval!r}: must be >= solver.dt "
             f"= {s.dt!r} s"
         )
+    if model.layout is not None:
+        from .description import check_description
+        from .layout import build_layout, check_holds
+
+        check_description(model.layout)
+        legs = [model.layout.leg_label(i) for i in range(n)]
+        lengths = [float(np.linalg.norm(model.layout.point(leg.upper)
+                                        - model.layout.point(leg.lower)))
+                   for leg in model.layout.legs]
+        check_holds(build_layout(model), legs, length=float(np.mean(lengths)))
     return model
 
 
@@ -240,7 +270,18 @@ def _coerce(section_type: type, name: str, raw: dict[str, Any]) -> Any:
 def model_from_dict(data: dict[str, Any]) -> IsolatorModel:
     """Build and validate a model from a TOML-shaped dict; missing keys keep defaults."""
     sections: dict[str, Any] = {}
-    types = {f.name: f.default_factory for f in fields(IsolatorModel)}  # type: ignore[misc]
+    types = {f.name: f.default_factory for f in fields(IsolatorModel)  # type: ignore[misc]
+             if f.name != "layout"}
+    if "layout" in data:
+        from .description import description_from_dict
+
+        both = [name for name in PARAMETRIC if name in data]
+        if both:
+            raise ModelError(f"config has both [layout] and [{both[0]}]: [{both[0]}] "
+                             "belongs to the parametric 3-UPU; a [layout] gives its own "
+                             "platforms, legs and hinge types")
+        data = dict(data)
+        sections["layout"] = description_from_dict(data.pop("layout"))
     for name, raw in data.items():
         if name not in types:
             raise ModelError(
@@ -249,6 +290,11 @@ def model_from_dict(data: dict[str, Any]) -> IsolatorModel:
         if not isinstance(raw, dict):
             raise ModelError(f"config entry '{name}' must be a [section] table")
         sections[name] = _coerce(type(types[name]()), name, raw)
+    if "layout" in sections and "actuator_force" not in data.get("motor", {}):
+        # the default of three zeros is the 3-UPU's; a described layout gets one per leg
+        motor = sections.get("motor", Motor())
+        sections["motor"] = replace(
+            motor, actuator_force=(0.0,) * sections["layout"].branch_count)
     return validate(IsolatorModel(**sections))
 
 
@@ -280,6 +326,8 @@ def model_to_toml(model: IsolatorModel) -> str:
     """The model as TOML text, one commented key per field (unit and meaning)."""
     lines = ["# isolator-tmm model description (SI units)"]
     for name in SECTIONS:
+        if model.layout is not None and name in PARAMETRIC:
+            continue
         section = getattr(model, name)
         lines += ["", f"[{name}]"]
         for f in fields(section):
@@ -287,6 +335,10 @@ def model_to_toml(model: IsolatorModel) -> str:
             note = f"  # [{unit}] {f.metadata['doc']}" if unit not in ("", "-") else \
                 f"  # {f.metadata['doc']}"
             lines.append(f"{f.name} = {_toml_value(getattr(section, f.name))}{note}")
+    if model.layout is not None:
+        from .description import description_to_toml
+
+        lines += ["", *description_to_toml(model.layout)]
     return "\n".join(lines) + "\n"
 
 

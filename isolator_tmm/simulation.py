@@ -28,7 +28,7 @@ from .excitation import (
     constant_forces,
     paper_base_motion,
 )
-from .layout import Layout, output_names, three_upu_layout
+from .layout import Layout, build_layout, output_names
 from .model import IsolatorModel
 from .newmark import NewmarkCoefficients, newmark_history, newmark_predictor, newmark_update
 from .rotation import (
@@ -190,7 +190,7 @@ class Simulation:
                  actuator: ActuatorForces | None = None, layout: Layout | None = None,
                  backend: str | None = None) -> None:
         self.model = model
-        self.layout = layout if layout is not None else three_upu_layout(model)
+        self.layout = layout if layout is not None else build_layout(model)
         self.data = assembly_data(self.layout)
         self.base = base if base is not None else paper_base_motion()
         # forces known to be constant need no call per step on the compiled path
@@ -508,7 +508,7 @@ def simulate(model: IsolatorModel, base: BaseMotion | None = None,
 def static_equilibrium(model: IsolatorModel, base_pose: Array | None = None,
                        layout: Layout | None = None) -> dict[str, float]:
     """Static equilibrium under gravity: the MODEL.md outputs (m, rad, N)."""
-    layout = layout if layout is not None else three_upu_layout(model)
+    layout = layout if layout is not None else build_layout(model)
     data = assembly_data(layout)
     pose = np.zeros(6) if base_pose is None else np.asarray(base_pose, dtype=float)
     forces = model_actuator_forces(model, data.n_branches)

@@ -16,7 +16,7 @@ from isolator_tmm.calibration import (
     parameter,
     parameter_names,
 )
-from isolator_tmm.layout import three_upu_layout
+from isolator_tmm.layout import build_layout
 from isolator_tmm.model import IsolatorModel, model_from_dict
 from isolator_tmm.validation import global_linear as gl
 
@@ -24,7 +24,7 @@ MEASURED_HZ = 13.2  # the paper's section 4
 
 
 def _global_oscillating_frequencies(model: IsolatorModel) -> list[float]:
-    s = gl.oscillating_modes(gl.linearise(three_upu_layout(model)).eigenvalues(), 100.0)
+    s = gl.oscillating_modes(gl.linearise(build_layout(model)).eigenvalues(), 100.0)
     return [float(f) for f, z in zip(gl.natural_frequency_hz(s), gl.damping_ratio(s),
                                      strict=True) if z < 1.0]
 

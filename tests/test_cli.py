@@ -14,7 +14,7 @@ import pytest
 from conftest import assert_one_line_error
 
 from isolator_tmm.cli import main
-from isolator_tmm.layout import output_names, three_upu_layout
+from isolator_tmm.layout import build_layout, output_names
 from isolator_tmm.model import IsolatorModel
 
 NAMES = output_names(3)
@@ -142,7 +142,7 @@ def test_static_base_force_carries_the_weight_of_the_free_bodies(
         capsys: pytest.CaptureFixture[str]) -> None:
     values = _static_json(capsys)
     model = IsolatorModel()
-    layout = three_upu_layout(model)
+    layout = build_layout(model)
     assert len(layout.free_bodies) == 7  # the platform and six motor halves
     weight = sum(b.mass for b in layout.free_bodies) * model.gravity.g
     # MODEL.md gives the masses to 6 decimals: 7 bodies of +-5e-7 kg each

@@ -18,7 +18,7 @@ import pytest
 from conftest import assert_one_line_error
 
 from isolator_tmm.cli import main
-from isolator_tmm.layout import three_upu_layout
+from isolator_tmm.layout import build_layout
 from isolator_tmm.model import IsolatorModel, load_model
 from isolator_tmm.validation import global_linear as gl
 
@@ -34,11 +34,11 @@ def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str,
 
 @pytest.fixture(scope="module")
 def reference() -> gl.GlobalLinearModel:
-    return gl.linearise(three_upu_layout(IsolatorModel()))
+    return gl.linearise(build_layout(IsolatorModel()))
 
 
 def _reference_modes(model: IsolatorModel) -> np.ndarray:
-    system = gl.linearise(three_upu_layout(model))
+    system = gl.linearise(build_layout(model))
     s = gl.oscillating_modes(system.eigenvalues(), 1000.0)
     return s[s.imag > 0]
 

@@ -87,7 +87,7 @@ def test_static_sag_matches_hand_derived_vertical_stiffness() -> None:
     """
     from dataclasses import replace
 
-    from isolator_tmm.layout import three_upu_layout
+    from isolator_tmm.layout import build_layout
     from isolator_tmm.model import Gravity
     from isolator_tmm.simulation import static_equilibrium
 
@@ -101,7 +101,7 @@ def test_static_sag_matches_hand_derived_vertical_stiffness() -> None:
     k_ax = 1.0 / (2.0 / hooke.k_translation[2] + 1.0 / motor.k_axial)
     k_b = hooke.k_rotation[0]
     k_z = 3 * (k_ax * u_z**2 + 2 * k_b * u_r**2 / length**2)
-    layout = three_upu_layout(model)
+    layout = build_layout(model)
     half = layout.branches[0].bodies[0].mass
     weight = (layout.platform.mass + 3 * half) * g
     sag = h0 + 0.5 * geo.upper_thickness - static_equilibrium(model)["platform_z"]

@@ -20,7 +20,7 @@ from isolator_tmm.excitation import (  # noqa: E402
     StaticBase,
     constant_forces,
 )
-from isolator_tmm.layout import output_names, three_upu_layout  # noqa: E402
+from isolator_tmm.layout import build_layout, output_names  # noqa: E402
 from isolator_tmm.model import Gravity, Hinge, IsolatorModel, Motor  # noqa: E402
 from isolator_tmm.validation.exudyn_model import (  # noqa: E402
     _paper_rotation,
@@ -35,7 +35,7 @@ DENSITY = 7830.0
 
 @pytest.fixture(scope="module")
 def layout():
-    return three_upu_layout(IsolatorModel())
+    return build_layout(IsolatorModel())
 
 
 @pytest.fixture(scope="module")
@@ -129,7 +129,7 @@ def test_undamped_free_vibration_keeps_its_energy(axis):
         lower_hinge=free, upper_hinge=free,
         motor=Motor(c_axial=0.0, c_lateral=0.0, c_rotation=(0.0, 0.0, 0.0)),
         gravity=Gravity(enabled=False))
-    out = simulate_exudyn(three_upu_layout(model), Pulse(0.005, 0.05, axis), t_end=0.3,
+    out = simulate_exudyn(build_layout(model), Pulse(0.005, 0.05, axis), t_end=0.3,
                           energy=True)
     energy = out["kinetic_energy"] + out["potential_energy"]
     free_phase = energy[out["time"] >= 0.05]
@@ -156,7 +156,7 @@ def test_an_actuator_can_replace_a_spring_of_no_stiffness(layout, equilibrium):
     # a motor without axial stiffness and damping whose actuator supplies the spring's
     # static force holds the same equilibrium
     model = IsolatorModel()
-    bare = three_upu_layout(model.with_motor(k_axial=0.0, c_axial=0.0))
+    bare = build_layout(model.with_motor(k_axial=0.0, c_axial=0.0))
     f = equilibrium["branch1_force"]
     out = simulate_exudyn(bare, StaticBase(), t_end=0.01, actuator=constant_forces([f] * 3))
     for i in (1, 2, 3):
@@ -165,7 +165,7 @@ def test_an_actuator_can_replace_a_spring_of_no_stiffness(layout, equilibrium):
 
 
 def test_the_base_follows_its_prescribed_pose():
-    layout = three_upu_layout(IsolatorModel())
+    layout = build_layout(IsolatorModel())
     base = HarmonicBaseMotion(amplitude=(0.01, 0.01, 0.01, 0.02, 0.03, 0.05), omega=20.0,
                               phase=(0.0, 1.0, 2.0, 3.0, 4.0, 5.0),
                               offset=(0.0, 0.0, 0.0, 0.01, 0.02, 0.03))
@@ -202,14 +202,14 @@ def test_a_bad_base_pose_is_refused(layout):
 
 def test_gravity_off_gives_an_unloaded_equilibrium():
     model = replace(IsolatorModel(), gravity=Gravity(enabled=False))
-    state = static_equilibrium_exudyn(three_upu_layout(model))
+    state = static_equilibrium_exudyn(build_layout(model))
     for name in output_names(3):
         if "force" in name or "stroke" in name:
             assert abs(state[name]) < 1e-9, name
 
 
 def test_energy_is_refused_where_a_user_function_defines_the_motor_law():
-    bare = three_upu_layout(IsolatorModel().with_motor(k_axial=0.0))
+    bare = build_layout(IsolatorModel().with_motor(k_axial=0.0))
     with pytest.raises(ValueError, match="energy"):
         simulate_exudyn(bare, StaticBase(), t_end=0.01, actuator=constant_forces([0.0] * 3),
                         energy=True)

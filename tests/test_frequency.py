@@ -23,7 +23,7 @@ from isolator_tmm.frequency import (
     intervals_below,
     peak_of,
 )
-from isolator_tmm.layout import output_names, three_upu_layout
+from isolator_tmm.layout import build_layout, output_names
 from isolator_tmm.model import IsolatorModel
 from isolator_tmm.simulation import Simulation
 from isolator_tmm.validation import global_linear as gl
@@ -35,7 +35,7 @@ SUSPENDED_MASS = 0.678098 + 6 * 0.122993
 
 @pytest.fixture(scope="module")
 def reference() -> gl.GlobalLinearModel:
-    return gl.linearise(three_upu_layout(IsolatorModel()))
+    return gl.linearise(build_layout(IsolatorModel()))
 
 
 @pytest.fixture(scope="module")

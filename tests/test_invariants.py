@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from isolator_tmm.excitation import BaseMotion, HarmonicBaseMotion
-from isolator_tmm.layout import three_upu_layout
+from isolator_tmm.layout import build_layout
 from isolator_tmm.model import Gravity, Hinge, IsolatorModel, Motor
 from isolator_tmm.simulation import Simulation, static_equilibrium
 
@@ -81,7 +81,7 @@ def test_vertical_base_motion_gives_equal_branches_and_no_rotation() -> None:
 
 def test_static_base_force_carries_the_weight_of_every_free_body() -> None:
     model = IsolatorModel()
-    layout = three_upu_layout(model)
+    layout = build_layout(model)
     weight = 9.81 * sum(b.mass for b in layout.free_bodies)
     s = static_equilibrium(model)
     assert abs(-s["base_force_z"] - weight) < 1e-10 * weight

@@ -34,7 +34,7 @@ from test_closed_form import single_hinge_layout
 from isolator_tmm import simulation
 from isolator_tmm.assembly import Estimate, History, run_pass
 from isolator_tmm.excitation import BaseMotion, HarmonicBaseMotion
-from isolator_tmm.layout import Branch, Layout, cylinder, three_upu_layout
+from isolator_tmm.layout import Branch, Layout, build_layout, cylinder
 from isolator_tmm.model import Geometry, IsolatorModel, Motor
 from isolator_tmm.newmark import newmark_history, newmark_predictor
 from isolator_tmm.simulation import Simulation, SimulationError, solve_static
@@ -95,7 +95,7 @@ def mixed_layout() -> tuple[IsolatorModel, Layout]:
     model = IsolatorModel(geometry=replace(Geometry(), joint_angles_deg=(90.0, 180.0, 270.0,
                                                                         0.0)),
                           motor=replace(Motor(), actuator_force=(0.0,) * 4))
-    layout = three_upu_layout(model)
+    layout = build_layout(model)
     leg = layout.branches[2]
     whole = cylinder("whole", 0.02, float(np.linalg.norm(leg.upper_point - leg.lower_point)),
                      7830.0, leg.hinges[0].frame, 0.5 * (leg.lower_point + leg.upper_point))

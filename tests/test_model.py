@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from isolator_tmm.layout import three_upu_layout
+from isolator_tmm.layout import build_layout
 from isolator_tmm.model import (
     IsolatorModel,
     ModelError,
@@ -45,7 +45,7 @@ def test_defaults_are_the_model_md_values() -> None:
 
 
 def test_default_masses_and_height_match_model_md() -> None:
-    layout = three_upu_layout(IsolatorModel())
+    layout = build_layout(IsolatorModel())
     assert layout.platform.mass == pytest.approx(0.678098, abs=5e-7)
     assert layout.base.mass == pytest.approx(2.712392, abs=5e-7)
     halves = [b.mass for br in layout.branches for b in br.bodies]
@@ -60,7 +60,7 @@ def test_default_masses_and_height_match_model_md() -> None:
 
 
 def test_default_plate_inertias_are_uniform_triangles() -> None:
-    layout = three_upu_layout(IsolatorModel())
+    layout = build_layout(IsolatorModel())
     p = layout.platform
     a, t = 0.1, 0.02
     assert np.diag(p.inertia) == pytest.approx(
@@ -68,7 +68,7 @@ def test_default_plate_inertias_are_uniform_triangles() -> None:
 
 
 def test_branch_one_is_at_90_degrees() -> None:
-    lower = three_upu_layout(IsolatorModel()).branches[0].lower_point
+    lower = build_layout(IsolatorModel()).branches[0].lower_point
     assert lower == pytest.approx([0.0, 0.2 / math.sqrt(3.0), 0.0], abs=1e-15)
 
 

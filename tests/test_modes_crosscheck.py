@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from isolator_tmm import linear
-from isolator_tmm.layout import three_upu_layout
+from isolator_tmm.layout import build_layout
 from isolator_tmm.model import Gravity, IsolatorModel
 from isolator_tmm.validation import global_linear as gl
 
@@ -42,7 +42,7 @@ def _tmm_of(name: str) -> np.ndarray:
 
 
 def _global_eigenvalues(model: IsolatorModel) -> np.ndarray:
-    system = gl.linearise(three_upu_layout(model))
+    system = gl.linearise(build_layout(model))
     return gl.oscillating_modes(system.eigenvalues(), F_MAX_HZ)
 
 
@@ -66,7 +66,7 @@ def test_tmm_modes_equal_exudyn_eigen_analysis(benchmark_tmm: np.ndarray) -> Non
     pytest.importorskip("exudyn")
     from isolator_tmm.validation.exudyn_model import linearized_system_exudyn
 
-    mass, stiffness, damping = linearized_system_exudyn(three_upu_layout(IsolatorModel()))
+    mass, stiffness, damping = linearized_system_exudyn(build_layout(IsolatorModel()))
     # 7 free bodies x 6 DOF once the base and Euler-parameter constraints are projected out
     assert mass.shape == (42, 42)
     ref = gl.oscillating_modes(gl.quadratic_eigenvalues(mass, damping, stiffness), F_MAX_HZ)
@@ -86,7 +86,7 @@ def test_threefold_symmetry_gives_equal_pairs(benchmark_tmm: np.ndarray) -> None
 
 
 def test_global_model_mass_matrix_holds_the_masses() -> None:
-    system = gl.linearise(three_upu_layout(IsolatorModel()))
+    system = gl.linearise(build_layout(IsolatorModel()))
     translation = np.diag(system.mass)[:21]
     # MODEL.md: motor halves 0.122993 kg, upper platform 0.678098 kg
     assert translation.sum() == pytest.approx(3 * (6 * 0.122993 + 0.678098), rel=1e-5)
@@ -96,8 +96,8 @@ def test_global_model_mass_matrix_holds_the_masses() -> None:
 def test_global_stiffness_is_symmetric_without_preload_and_not_with_it() -> None:
     # a conservative hinge law is symmetric about an unstressed state; the mid-frame
     # moment law under the gravity preload is not exactly a potential's gradient
-    unloaded = gl.linearise(three_upu_layout(MODELS["no gravity"])).stiffness
-    loaded = gl.linearise(three_upu_layout(IsolatorModel())).stiffness
+    unloaded = gl.linearise(build_layout(MODELS["no gravity"])).stiffness
+    loaded = gl.linearise(build_layout(IsolatorModel())).stiffness
     scale = np.abs(loaded).max()
     assert np.abs(unloaded - unloaded.T).max() < 1e-14 * scale
     assert np.abs(loaded - loaded.T).max() > 1e3 * np.abs(unloaded - unloaded.T).max()

@@ -13,7 +13,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from isolator_tmm.excitation import HarmonicBaseMotion, StaticBase
-from isolator_tmm.layout import HingeSpec, RigidBodySpec, three_upu_layout
+from isolator_tmm.layout import HingeSpec, RigidBodySpec, build_layout
 from isolator_tmm.model import Gravity, IsolatorModel
 from isolator_tmm.validation import newton_euler as ne
 
@@ -22,7 +22,7 @@ G = 9.81
 
 @pytest.fixture(scope="module")
 def layout():
-    return three_upu_layout(IsolatorModel())
+    return build_layout(IsolatorModel())
 
 
 def undamped_weightless_model() -> IsolatorModel:
@@ -83,7 +83,7 @@ def mechanism_velocities(lay, ls, platform_velocity):
 
 
 def test_undamped_free_vibration_keeps_its_energy():
-    lay = three_upu_layout(undamped_weightless_model())
+    lay = build_layout(undamped_weightless_model())
     ls = ne.system_from_layout(lay)
     sys = ls.system
     v, w = mechanism_velocities(lay, ls, np.array([3e-3, -2e-3, 1e-2]))

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from isolator_tmm.layout import three_upu_layout
+from isolator_tmm.layout import build_layout
 from isolator_tmm.model import IsolatorModel
 from isolator_tmm.shaker import (
     SineSweep,
@@ -152,7 +152,7 @@ def lateral_record() -> SweepRecord:
 
 @pytest.fixture(scope="module")
 def reference() -> gl.GlobalLinearModel:
-    return gl.linearise(three_upu_layout(IsolatorModel()))
+    return gl.linearise(build_layout(IsolatorModel()))
 
 
 def _transmissibility_peak(reference: gl.GlobalLinearModel, axis: int) -> tuple[float, float]:

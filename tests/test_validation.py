@@ -18,7 +18,7 @@ import pytest
 from conftest import PAPER_CASES, paper_model
 
 from isolator_tmm.excitation import paper_base_motion
-from isolator_tmm.layout import three_upu_layout
+from isolator_tmm.layout import build_layout
 from isolator_tmm.validation.newton_euler import simulate_newton_euler
 
 
@@ -26,12 +26,12 @@ def run_exudyn(model, time: np.ndarray) -> dict:  # type: ignore[no-untyped-def]
     pytest.importorskip("exudyn")
     from isolator_tmm.validation.exudyn_model import simulate_exudyn
 
-    return simulate_exudyn(three_upu_layout(model), paper_base_motion(), t_end=1.0,
+    return simulate_exudyn(build_layout(model), paper_base_motion(), t_end=1.0,
                            dt=1e-4, output_interval=1e-3)
 
 
 def run_newton_euler(model, time: np.ndarray) -> dict:  # type: ignore[no-untyped-def]
-    return simulate_newton_euler(three_upu_layout(model), paper_base_motion(), time)
+    return simulate_newton_euler(build_layout(model), paper_base_motion(), time)
 
 
 REFERENCES: dict[str, Callable] = {"exudyn": run_exudyn, "newton_euler": run_newton_euler}

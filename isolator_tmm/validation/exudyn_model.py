@@ -444,7 +444,7 @@ def simulate_exudyn(layout: Layout, base: BaseMotion, t_end: float = 1.0, dt: fl
     Parameters
     ----------
     layout : Layout
-        Bodies, hinges and branches (e.g. ``three_upu_layout(IsolatorModel())``).
+        Bodies, hinges and branches (e.g. ``build_layout(IsolatorModel())``).
     base : BaseMotion
         Prescribed pose of the base frame (m, rad) with its derivatives.
     t_end : float, optional
