@@ -16,16 +16,18 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
+import numpy as np
 from scipy.optimize import brentq
 
 from . import linear
+from .description import HingeType
 from .model import INF, IsolatorModel, ModelError, validate
 from .simulation import SimulationError
 
 HINGE_BENDING = "hinges.k_bending"
-"""The rotational stiffness about x_l and y_l of both Hooke hinges (lower and upper) of
-every branch, set together: ``lower_hinge.k_rotation[0:2]`` and
-``upper_hinge.k_rotation[0:2]`` in the config file."""
+"""The rotational stiffness about x_l and y_l of the hinges at both ends of every leg,
+set together: ``lower_hinge.k_rotation[0:2]`` and ``upper_hinge.k_rotation[0:2]`` of the
+3-UPU, or ``k_rotation[0:2]`` of every hinge type at a leg end of a [layout]."""
 
 # Sections whose scalar fields can be fitted (the solver's settings change no mode).
 _SCALAR_SECTIONS = ("geometry", "motor", "gravity")
@@ -99,12 +101,33 @@ def _scalar_parameter(section: str, name: str) -> Parameter:
                      lambda m: {key: float(getattr(getattr(m, section), name))})
 
 
+def _leg_end_types(model: IsolatorModel) -> list[HingeType]:
+    """The hinge types at the legs' ends of a [layout] model, each once."""
+    assert model.layout is not None
+    names = dict.fromkeys(n for leg in model.layout.legs
+                          for n in (leg.lower_hinge, leg.upper_hinge))
+    return [model.layout.hinge(n) for n in names]
+
+
 def _bending_parameter() -> Parameter:
     def get(model: IsolatorModel) -> float:
-        values = [*model.lower_hinge.k_rotation[:2], *model.upper_hinge.k_rotation[:2]]
+        if model.layout is not None:
+            values = [v for h in _leg_end_types(model) for v in np.diag(h.stiffness)[3:5]]
+        else:
+            values = [*model.lower_hinge.k_rotation[:2], *model.upper_hinge.k_rotation[:2]]
         return float(sum(values) / len(values))
 
     def put(model: IsolatorModel, value: float) -> IsolatorModel:
+        if model.layout is not None:
+            bent_types = {}
+            for h in _leg_end_types(model):
+                k = h.stiffness.copy()
+                k[3, 3] = k[4, 4] = value
+                bent_types[h.name] = HingeType(h.name, k, h.damping)
+            kept = tuple(h for h in model.layout.hinge_types if h.name not in bent_types)
+            return replace(model, layout=replace(
+                model.layout, hinge_types=kept + tuple(bent_types.values())))
+
         def bent(hinge: Any) -> Any:
             return replace(hinge, k_rotation=(value, value, hinge.k_rotation[2]))
 
@@ -112,12 +135,16 @@ def _bending_parameter() -> Parameter:
                        upper_hinge=bent(model.upper_hinge))
 
     def keys(model: IsolatorModel) -> dict[str, Any]:
+        if model.layout is not None:
+            return {f"layout.hinge_types.{h.name}.k_rotation":
+                    [float(v) for v in np.diag(h.stiffness)[3:]]
+                    for h in _leg_end_types(model)}
         return {"lower_hinge.k_rotation": [float(v) for v in model.lower_hinge.k_rotation],
                 "upper_hinge.k_rotation": [float(v) for v in model.upper_hinge.k_rotation]}
 
     return Parameter(HINGE_BENDING, "N*m/rad", 0.0, INF, False,
-                     "bending stiffness (about x_l and y_l) of both Hooke hinges of every "
-                     "branch", get, put, keys)
+                     "bending stiffness (about x_l and y_l) of the hinges at both ends of "
+                     "every leg", get, put, keys)
 
 
 def parameter_names() -> list[str]:
@@ -325,6 +352,9 @@ def calibrate(model: IsolatorModel, target_hz: float = 13.2, name: str = "motor.
     if mode_index < 0:
         raise ValueError(f"mode index {mode_index!r}: must be >= 0")
     par = parameter(name)
+    if model.layout is not None and name.startswith("geometry."):
+        raise ValueError(f"'{name}' belongs to the parametric 3-UPU; this model's "
+                         f"[layout] ('{model.name}') has its own geometry")
     objective = _Objective(model, par, mode_index, target_hz)
     start = par.get(model)
     start_mode = objective.mode(start)

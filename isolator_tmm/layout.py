@@ -279,25 +279,30 @@ def check_holds(layout: Layout, leg_labels: list[str] | None = None,
     leg whose bodies carry the mode, or says that the platform itself is free.
     """
     k, names = stiffness_matrix(layout)
-    scale = np.tile(np.array([1.0, 1.0, 1.0, length, length, length]), len(names))
+    # coordinates q = (u, length * theta): K_q = S K S with S = diag(1, 1 / length)
+    inv = 1.0 / length
+    scale = np.tile(np.array([1.0, 1.0, 1.0, inv, inv, inv]), len(names))
     ks = scale[:, None] * k * scale[None, :]
-    values, vectors = np.linalg.eigh(ks)
-    if values[0] > 1e-10 * max(values[-1], 1e-300):
+    values = np.linalg.eigvalsh(ks)      # eigh's vectors cost 100x more, often unneeded
+    threshold = 1e-10 * max(values[-1], 1e-300)
+    if values[0] > threshold:
         return
-    mode = vectors[:, 0].reshape(-1, 6)
-    share = np.sum(mode**2, axis=1)
-    who = int(np.argmax(share))
-    labels = leg_labels or [br.name for br in layout.branches]
-    if who == len(names) - 1:
-        t, r = mode[who, :3], mode[who, 3:]
+    values, vectors = np.linalg.eigh(ks)
+    null = vectors[:, values <= threshold].reshape(len(names), 6, -1)
+    # the platform is free if some zero-stiffness motion moves it; name that motion
+    u, sv, _ = np.linalg.svd(null[-1])
+    if sv[0] > 0.1:
+        t, r = u[:3, 0], u[3:, 0]
         kind = (f"translation along {np.round(t / np.linalg.norm(t), 3).tolist()}"
                 if np.linalg.norm(t) >= np.linalg.norm(r) else
                 f"rotation about {np.round(r / np.linalg.norm(r), 3).tolist()}")
         raise ModelError(f"layout: the legs cannot hold the upper platform: it has a "
                          f"zero-stiffness mode ({kind}); stiffen the hinges or add legs")
+    labels = leg_labels or [br.name for br in layout.branches]
     offset = 0
+    share = np.sum(null**2, axis=(1, 2))
     for i, br in enumerate(layout.branches):
-        if who < offset + len(br.bodies):
+        if share[offset:offset + len(br.bodies)].sum() > 0.1:
             raise ModelError(f"layout: {labels[i]} is a mechanism: its bodies move "
                              "freely (a zero-stiffness mode, e.g. spin about the leg "
                              "axis); give its hinges some stiffness in that direction")

@@ -11,6 +11,7 @@ isolator; solving it with a harmonic base motion gives frequency responses.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -202,17 +203,16 @@ class Mode:
 
     @property
     def description(self) -> str:
-        """One word for the platform motion that dominates the mode shape."""
+        """The platform motion that dominates the mode shape: lateral, vertical, tilt or
+        torsion, with a second one joined by '+' when it carries over half as much."""
         # a rotation of 1 rad moves a point 0.05 m off the axis about 0.05 m
-        weights = np.abs(self.shape) * np.array([1, 1, 1, 0.05, 0.05, 0.05])
-        names = ("lateral-x", "lateral-y", "vertical", "tilt-x", "tilt-y", "torsion")
-        if max(weights[0], weights[1]) > 0.5 * weights.max() and min(
-                weights[0], weights[1]) > 0.5 * max(weights[0], weights[1]):
-            return "lateral"
-        if max(weights[3], weights[4]) > 0.5 * weights.max() and min(
-                weights[3], weights[4]) > 0.5 * max(weights[3], weights[4]):
-            return "tilt"
-        return names[int(np.argmax(weights))]
+        w = np.abs(self.shape) * np.array([1, 1, 1, 0.05, 0.05, 0.05])
+        groups = {"lateral": math.hypot(w[0], w[1]), "vertical": w[2],
+                  "tilt": math.hypot(w[3], w[4]), "torsion": w[5]}
+        ranked = sorted(groups, key=groups.__getitem__, reverse=True)
+        if groups[ranked[1]] > 0.5 * groups[ranked[0]]:
+            return f"{ranked[0]}+{ranked[1]}"
+        return ranked[0]
 
 
 def platform_shape(eq: Equilibrium, system: HarmonicSystem, loads: CArray) -> CArray:

@@ -232,16 +232,16 @@ def validate(model: IsolatorModel) -> IsolatorModel:
             f"solver.output_interval = {s.output_interval!r}: must be >= solver.dt "
             f"= {s.dt!r} s"
         )
-    if model.layout is not None:
-        from .description import check_description
-        from .layout import build_layout, check_holds
+    from .description import check_description
+    from .layout import build_layout, check_holds, model_description
 
-        check_description(model.layout)
-        legs = [model.layout.leg_label(i) for i in range(n)]
-        lengths = [float(np.linalg.norm(model.layout.point(leg.upper)
-                                        - model.layout.point(leg.lower)))
-                   for leg in model.layout.legs]
-        check_holds(build_layout(model), legs, length=float(np.mean(lengths)))
+    desc = model_description(model)
+    if model.layout is not None:
+        check_description(desc)
+    lengths = [float(np.linalg.norm(desc.point(leg.upper) - desc.point(leg.lower)))
+               for leg in desc.legs]
+    check_holds(build_layout(model), [desc.leg_label(i) for i in range(n)],
+                length=float(np.mean(lengths)))
     return model
 
 
