@@ -81,6 +81,11 @@ def test_toml_round_trip(name: str, tmp_path: Path) -> None:
     assert load_model(tmp_path / "m.toml") == model
 
 
+def test_example_file_is_the_hexapod_preset() -> None:
+    example = Path(__file__).resolve().parents[1] / "examples" / "hexapod.toml"
+    assert load_model(example) == preset_model("hexapod")
+
+
 def test_custom_layout_with_coordinates_and_a_matrix_hinge() -> None:
     data = _hexapod_dict()
     legs = data["layout"]["legs"]

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq, minimize_scalar
 
+from isolator_tmm.description import preset_model
 from isolator_tmm.excitation import HarmonicBaseMotion
 from isolator_tmm.frequency import (
     INPUTS,
@@ -67,6 +68,17 @@ def test_every_entry_equals_the_global_linear_model(reference: gl.GlobalLinearMo
     ref = np.stack([reference.harmonic_response(2j * math.pi * f) for f in freqs], axis=-1)
     # each output against its own largest response (entries that symmetry makes zero are
     # compared at that scale)
+    scale = np.abs(ref).max(axis=(1, 2), keepdims=True)
+    assert np.max(np.abs(frf.response - ref) / scale) < 1e-6
+
+
+def test_hexapod_entries_equal_its_global_linear_model() -> None:
+    model = preset_model("hexapod")
+    reference = gl.linearise(build_layout(model))
+    freqs = [0.5, 10.0, 16.0, 19.0, 35.0, 120.0]
+    frf = frequency_response(model, freqs)
+    ref = np.stack([reference.harmonic_response(2j * math.pi * f) for f in freqs], axis=-1)
+    assert frf.response.shape[:2] == (6 + 12 + 3, 6)
     scale = np.abs(ref).max(axis=(1, 2), keepdims=True)
     assert np.max(np.abs(frf.response - ref) / scale) < 1e-6
 

@@ -1,7 +1,7 @@
 """The frequency-domain TMM's modes against two independent eigen-analyses of the same model.
 
 - a global mass/stiffness/damping model linearised from the Newton-Euler equations of the
-  seven free bodies (isolator_tmm.validation.global_linear: no transfer-matrix code),
+  free bodies (isolator_tmm.validation.global_linear: no transfer-matrix code),
   solved as a general quadratic eigenproblem: agreement to 1e-6;
 - Exudyn's linearisation of its own multibody model (Euler-parameter bodies, its own
   connector law), its M, K, D solved the same way: agreement to 0.5 %.
@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from isolator_tmm import linear
+from isolator_tmm.description import preset_model
 from isolator_tmm.layout import build_layout
 from isolator_tmm.model import Gravity, IsolatorModel
 from isolator_tmm.validation import global_linear as gl
@@ -28,6 +29,7 @@ MODELS = {
     "stiff motor": IsolatorModel().with_motor(k_axial=72500.0),
     "undamped motor": IsolatorModel().with_motor(c_axial=0.0),
     "no gravity": replace(IsolatorModel(), gravity=Gravity(enabled=False)),
+    "hexapod": preset_model("hexapod"),
 }
 
 
@@ -62,19 +64,21 @@ def test_tmm_modes_equal_global_eigen_analysis(name: str) -> None:
     np.testing.assert_allclose(gl.damping_ratio(tmm), gl.damping_ratio(ref), rtol=1e-6)
 
 
-def test_tmm_modes_equal_exudyn_eigen_analysis(benchmark_tmm: np.ndarray) -> None:
+@pytest.mark.parametrize("name", ["benchmark", "hexapod"])
+def test_tmm_modes_equal_exudyn_eigen_analysis(name: str) -> None:
     pytest.importorskip("exudyn")
     from isolator_tmm.validation.exudyn_model import linearized_system_exudyn
 
-    mass, stiffness, damping = linearized_system_exudyn(build_layout(IsolatorModel()))
-    # 7 free bodies x 6 DOF once the base and Euler-parameter constraints are projected out
-    assert mass.shape == (42, 42)
+    layout = build_layout(MODELS[name])
+    mass, stiffness, damping = linearized_system_exudyn(layout)
+    # 6 DOF per free body once the base and Euler-parameter constraints are projected out
+    assert mass.shape == (6 * len(layout.free_bodies),) * 2
     ref = gl.oscillating_modes(gl.quadratic_eigenvalues(mass, damping, stiffness), F_MAX_HZ)
-    assert ref.size == benchmark_tmm.size == 6
-    np.testing.assert_allclose(gl.natural_frequency_hz(benchmark_tmm),
+    tmm = _tmm_of(name)
+    assert ref.size == tmm.size == 6
+    np.testing.assert_allclose(gl.natural_frequency_hz(tmm),
                                gl.natural_frequency_hz(ref), rtol=5e-3)
-    np.testing.assert_allclose(gl.damping_ratio(benchmark_tmm), gl.damping_ratio(ref),
-                               rtol=5e-3)
+    np.testing.assert_allclose(gl.damping_ratio(tmm), gl.damping_ratio(ref), rtol=5e-3)
 
 
 def test_threefold_symmetry_gives_equal_pairs(benchmark_tmm: np.ndarray) -> None:
