@@ -31,6 +31,7 @@ from .excitation import (
 from .layout import Layout, output_names, three_upu_layout
 from .model import IsolatorModel
 from .newmark import NewmarkCoefficients, newmark_history, newmark_predictor, newmark_update
+from .riccati import run_pass_riccati
 from .rotation import (
     angular_velocity_matrix,
     angular_velocity_matrix_rate,
@@ -42,6 +43,12 @@ Array = NDArray[np.float64]
 
 
 BACKENDS = ("numba", "numpy")
+#: how a pass solves the boundary problem of the branches: "plain" multiplies each
+#: branch's transfer matrices (assembly.run_pass), "riccati" sweeps the Riccati relation
+#: along them (riccati.run_pass_riccati; numpy backend only), which stays accurate for
+#: long chains where the product loses every digit
+TRANSFERS = ("plain", "riccati")
+_PASSES = {"plain": run_pass, "riccati": run_pass_riccati}
 #: steps per compiled call in Simulation.run: bounds the precomputed arrays and sets how
 #: often the progress bar moves
 RUN_CHUNK = 4096
@@ -121,12 +128,14 @@ def _check_solvable(data: AssemblyData, a1: float, static: bool) -> None:
 
 
 def solve_static(data: AssemblyData, base_pose: Array, actuator_forces: Array,
-                 tolerance: float = 1e-13, max_passes: int = 100) -> PassResult:
+                 tolerance: float = 1e-13, max_passes: int = 100,
+                 transfer: str = "plain") -> PassResult:
     """Static equilibrium: the pass with a0 = a1 = 0 and no history, iterated.
 
     Iterates until the linearisation point stops moving (max change in angles in rad
-    and deformations in m below ``tolerance``).
+    and deformations in m below ``tolerance``). transfer as for :class:`Simulation`.
     """
+    pass_fn = _PASSES[transfer]
     _check_solvable(data, 0.0, static=True)
     n = data.n_branches
     nb, nh = len(data.body_mass), len(data.hinge_frames)
@@ -137,7 +146,7 @@ def solve_static(data: AssemblyData, base_pose: Array, actuator_forces: Array,
     zero6 = np.zeros((nb, 6))
     hist = History(zero6, zero6, np.zeros((nh, 6)), np.zeros(6), np.zeros(6))
     for _ in range(max_passes):
-        res = run_pass(data, est, hist, 0.0, 0.0, base_pose, actuator_forces)
+        res = pass_fn(data, est, hist, 0.0, 0.0, base_pose, actuator_forces)
         new = _estimate_from(res)
         change = max(np.max(np.abs(new.body_theta - est.body_theta), initial=0.0),
                      np.max(np.abs(new.hinge_d - est.hinge_d)),
@@ -184,11 +193,21 @@ class Simulation:
     layout : the bodies and hinges; default the 3-UPU built from ``model``.
     backend : "numba" (compiled kernel) or "numpy" (the reference); default numba where
         it imports.
+    transfer : "plain" (default, the product of each branch's transfer matrices) or
+        "riccati" (the Riccati sweep of :mod:`isolator_tmm.riccati`, for long chains;
+        numpy backend only, which it selects when backend is not given).
     """
 
     def __init__(self, model: IsolatorModel, base: BaseMotion | None = None,
                  actuator: ActuatorForces | None = None, layout: Layout | None = None,
-                 backend: str | None = None) -> None:
+                 backend: str | None = None, transfer: str = "plain") -> None:
+        if transfer not in TRANSFERS:
+            raise ValueError(f"transfer = {transfer!r}: must be one of {', '.join(TRANSFERS)}")
+        if transfer == "riccati":
+            if backend == "numba":
+                raise ValueError("transfer 'riccati' runs on the numpy backend only")
+            backend = "numpy"
+        self.transfer = transfer
         self.model = model
         self.layout = layout if layout is not None else three_upu_layout(model)
         self.data = assembly_data(self.layout)
@@ -222,7 +241,8 @@ class Simulation:
         self.step_count = 0
         forces = self._forces(t0)
         if self._kernel is None:
-            res = solve_static(self.data, self.base.pose(t0), forces)
+            res = solve_static(self.data, self.base.pose(t0), forces,
+                               transfer=self.transfer)
         else:
             _check_solvable(self.data, 0.0, static=True)
             status, res = self._kernel.static(np.asarray(self.base.pose(t0), dtype=float),
@@ -327,8 +347,9 @@ class Simulation:
         hinge_p = newmark_predictor(c, *np.moveaxis(st.hinge, 1, 0))
         est = Estimate(self.last.states, body_p[:, 3:], hinge_p[:, :3], hinge_p[:, 3:],
                        newmark_predictor(c, *st.platform)[3:])
+        pass_fn = _PASSES[self.transfer]
         for _ in range(self.iterations):
-            res = run_pass(self.data, est, hist, c.a0, c.a1, pose, forces)
+            res = pass_fn(self.data, est, hist, c.a0, c.a1, pose, forces)
             est = _estimate_from(res)
         if not (np.all(np.isfinite(res.hinge_u)) and np.all(np.isfinite(res.body_u))):
             raise SimulationError(f"non-finite state at t = {t_new:.6g} s: the solver "
