@@ -63,8 +63,8 @@ from isolator_tmm.layout import (  # noqa: E402
     HingeSpec,
     Layout,
     RigidBodySpec,
+    build_layout,
     cylinder,
-    three_upu_layout,
 )
 from isolator_tmm.model import IsolatorModel, validate  # noqa: E402
 from isolator_tmm.riccati import run_pass_riccati  # noqa: E402
@@ -250,7 +250,7 @@ def run_legs(legs: list[int], steps: int, numpy_steps: int) -> dict[str, list[fl
     out: dict[str, list[float]] = {"kernel": [], "numpy_plain": [], "numpy_riccati": []}
     for n in legs:
         model = legs_model(n, DT)
-        layout = three_upu_layout(model)
+        layout = build_layout(model)
         base = HarmonicBaseMotion((0.0, 0.0, 1e-3, 0.0, 0.0, 0.0), 2 * math.pi * 10.0)
         t_k = time_steps(Simulation(model, base, layout=layout, backend="numba"), steps, 10)
         t_p = time_steps(Simulation(model, base, layout=layout, backend="numpy"),

@@ -10,6 +10,7 @@ recovers every intermediate state vector by forward multiplication.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -168,20 +169,31 @@ def solve_boundary(matrix: Array, rhs: Array, with_condition: bool = False
     return cols * y, cond
 
 
-def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: float,
-             base_pose: Array, actuator_forces: Array, with_condition: bool = False
-             ) -> PassResult:
-    """One linearise - multiply - solve - recover pass of MS-DT-TMM."""
+class Linearised(NamedTuple):
+    """Every element of one pass linearised about the estimate (the pass's first half).
+
+    element_u[j] are branch j's transfer matrices, base to platform; rows, rhs the
+    platform's equations (paper eq. 16) in the branch-top states.
+    """
+
+    element_u: list[list[Array]]
+    hinge_lin: dict[int, el.HingeLinearisation]
+    body_lin: dict[int, el.BodyLinearisation]
+    platform_lin: el.BodyLinearisation
+    rows: Array
+    rhs: Array
+    bottom_poses: Array
+    dtype: np.dtype
+
+
+def linearise(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: float,
+              base_pose: Array, actuator_forces: Array) -> Linearised:
+    """Linearise every hinge, body and the platform about the estimate (paper eq. 5-16)."""
     n = data.n_branches
-    bottom_poses = el.base_output_poses(base_pose, data.base_points)
     theta_base = base_pose[3:]
     hinge_lin: dict[int, el.HingeLinearisation] = {}
     body_lin: dict[int, el.BodyLinearisation] = {}
     element_u: list[list[Array]] = []
-    dtype = np.result_type(a0, a1, hist.body_b)
-    tops_e = np.zeros((13 * n, 6), dtype=dtype)   # branch-top states E x + e, per branch
-    tops_c = np.zeros(13 * n, dtype=dtype)
-    bottoms = []
     for j in range(n):
         mats = []
         theta_in = theta_base
@@ -208,14 +220,7 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
             mats.append(el.body_transfer_matrix(blin, data.body_l_ic[b], data.body_l_io[b],
                                                 z_est))
             theta_in = est.body_theta[b]
-        product = mats[0]
-        for u in mats[1:]:
-            product = u @ product
         element_u.append(mats)
-        known = bottom_poses[j]
-        bottoms.append(known)
-        tops_e[13 * j:13 * j + 13] = product[:, 6:12]
-        tops_c[13 * j:13 * j + 13] = product[:, 0:6] @ known + product[:, 12]
     plin = el.body_linearisation(
         data.platform_mass, data.platform_inertia, data.gravity, a0, a1, hist.platform_b,
         hist.platform_h, est.platform_theta)
@@ -223,32 +228,67 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
     top_est[:, 3:6] = est.platform_theta
     rows, rhs = el.platform_equations(plin, data.platform_l_inputs, data.platform_l_ic,
                                       top_est)
-    # block-diagonal E: the platform rows act on each branch's own 13 columns
-    system = np.zeros((6 * n, 6 * n), dtype=dtype)
+    return Linearised(element_u, hinge_lin, body_lin, plin, rows, rhs,
+                      el.base_output_poses(base_pose, data.base_points),
+                      np.result_type(a0, a1, hist.body_b))
+
+
+def recover(data: AssemblyData, lin: Linearised, chains: list[Array], loads: Array,
+            cond: float) -> PassResult:
+    """The pass's result from every branch's state vectors (chains[j]: points x 13)."""
+    n = data.n_branches
+    states = np.full((n, data.max_points, 13), np.nan, dtype=lin.dtype)
+    body_u = np.zeros((len(data.body_mass), 6), dtype=lin.dtype)
+    hinge_u = np.zeros((len(data.hinge_frames), 6), dtype=lin.dtype)
     for j in range(n):
-        system[:, 6 * j:6 * j + 6] = rows[:, 13 * j:13 * j + 13] @ tops_e[13 * j:13 * j + 13]
-    loads, cond = solve_boundary(system, rhs - rows @ tops_c, with_condition)
-    loads = loads.reshape(n, 6)
-    states = np.full((n, data.max_points, 13), np.nan, dtype=dtype)
-    body_u = np.zeros((len(data.body_mass), 6), dtype=dtype)
-    hinge_u = np.zeros((len(data.hinge_frames), 6), dtype=dtype)
-    tops = np.zeros((n, 13), dtype=dtype)
-    for j in range(n):
-        z = np.concatenate([bottoms[j], loads[j], [1.0]])
-        states[j, 0] = z
-        for k, u in enumerate(element_u[j]):
+        chain = chains[j]
+        states[j, :len(chain)] = chain
+        for k in range(len(lin.element_u[j])):
             if k % 2 == 0:
                 h = data.branch_hinges[j][k // 2]
-                d, phi = el.hinge_deformation(hinge_lin[h], z)
+                d, phi = el.hinge_deformation(lin.hinge_lin[h], chain[k])
                 hinge_u[h] = np.concatenate([d, phi])
             else:
                 b = data.branch_bodies[j][k // 2]
-                body_u[b] = el.body_newmark_variables(body_lin[b], data.body_l_ic[b], z)
-            z = u @ z
-            states[j, k + 1] = z
-        tops[j] = z
-    psi_c, r_ic = el.lever(plin, data.platform_l_ic)
-    top1 = tops[0]
-    platform_u = np.concatenate([top1[:3] + r_ic + psi_c @ (top1[3:6] - plin.theta),
+                body_u[b] = el.body_newmark_variables(lin.body_lin[b], data.body_l_ic[b],
+                                                      chain[k])
+    psi_c, r_ic = el.lever(lin.platform_lin, data.platform_l_ic)
+    top1 = chains[0][-1]
+    platform_u = np.concatenate([top1[:3] + r_ic + psi_c @ (top1[3:6]
+                                                            - lin.platform_lin.theta),
                                  top1[3:6]])
     return PassResult(body_u, hinge_u, platform_u, loads, states, cond)
+
+
+def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: float,
+             base_pose: Array, actuator_forces: Array, with_condition: bool = False
+             ) -> PassResult:
+    """One linearise - multiply - solve - recover pass of MS-DT-TMM."""
+    n = data.n_branches
+    lin = linearise(data, est, hist, a0, a1, base_pose, actuator_forces)
+    tops_e = np.zeros((13 * n, 6), dtype=lin.dtype)   # branch-top states E x + e
+    tops_c = np.zeros(13 * n, dtype=lin.dtype)
+    for j in range(n):
+        mats = lin.element_u[j]
+        product = mats[0]
+        for u in mats[1:]:
+            product = u @ product
+        known = lin.bottom_poses[j]
+        tops_e[13 * j:13 * j + 13] = product[:, 6:12]
+        tops_c[13 * j:13 * j + 13] = product[:, 0:6] @ known + product[:, 12]
+    rows = lin.rows
+    # block-diagonal E: the platform rows act on each branch's own 13 columns
+    system = np.zeros((6 * n, 6 * n), dtype=lin.dtype)
+    for j in range(n):
+        system[:, 6 * j:6 * j + 6] = rows[:, 13 * j:13 * j + 13] @ tops_e[13 * j:13 * j + 13]
+    loads, cond = solve_boundary(system, lin.rhs - rows @ tops_c, with_condition)
+    loads = loads.reshape(n, 6)
+    chains = []
+    for j in range(n):
+        z = np.concatenate([lin.bottom_poses[j], loads[j], [1.0]])
+        chain = [z]
+        for u in lin.element_u[j]:
+            z = u @ z
+            chain.append(z)
+        chains.append(np.array(chain))
+    return recover(data, lin, chains, loads, cond)

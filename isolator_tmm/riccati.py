@@ -62,8 +62,15 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from . import elements as el
-from .assembly import AssemblyData, Estimate, History, PassResult, solve_boundary
+from .assembly import (
+    AssemblyData,
+    Estimate,
+    History,
+    PassResult,
+    linearise,
+    recover,
+    solve_boundary,
+)
 
 Array = NDArray[np.float64]
 
@@ -166,78 +173,21 @@ def run_pass_riccati(data: AssemblyData, est: Estimate, hist: History, a0: float
     ``condition`` is that of the (equilibrated) 6n x 6n top-load system.
     """
     n = data.n_branches
-    bottom_poses = el.base_output_poses(base_pose, data.base_points)
-    theta_base = base_pose[3:]
-    hinge_lin: dict[int, el.HingeLinearisation] = {}
-    body_lin: dict[int, el.BodyLinearisation] = {}
-    element_u: list[list[Array]] = []
-    sweeps = []
-    dtype = np.result_type(a0, a1, hist.body_b)
-    for j in range(n):
-        mats = []
-        theta_in = theta_base
-        bodies = data.branch_bodies[j]
-        for k, h in enumerate(data.branch_hinges[j]):
-            act = data.hinge_actuator[h]
-            z_est = est.states[j, 2 * k].copy()
-            z_est[3:6] = theta_in
-            lin = el.hinge_linearisation(
-                data.hinge_frames[h], data.hinge_stiffness[h], data.hinge_damping[h], a1,
-                hist.hinge_h[h], z_est, est.hinge_d[h], est.hinge_phi[h],
-                float(actuator_forces[act]) if act >= 0 else 0.0)
-            hinge_lin[h] = lin
-            mats.append(el.hinge_transfer_matrix(lin))
-            if k == len(bodies):
-                break
-            b = bodies[k]
-            blin = el.body_linearisation(
-                data.body_mass[b], data.body_inertia[b], data.gravity, a0, a1,
-                hist.body_b[b], hist.body_h[b], est.body_theta[b])
-            body_lin[b] = blin
-            z_est = est.states[j, 2 * k + 1].copy()
-            z_est[3:6] = est.body_theta[b]
-            mats.append(el.body_transfer_matrix(blin, data.body_l_ic[b], data.body_l_io[b],
-                                                z_est))
-            theta_in = est.body_theta[b]
-        element_u.append(mats)
-        sweeps.append(riccati_sweep(mats, bottom_poses[j].astype(dtype)))
-    plin = el.body_linearisation(
-        data.platform_mass, data.platform_inertia, data.gravity, a0, a1, hist.platform_b,
-        hist.platform_h, est.platform_theta)
-    top_est = np.array([est.states[j, data.branch_points[j] - 1] for j in range(n)])
-    top_est[:, 3:6] = est.platform_theta
-    rows, rhs = el.platform_equations(plin, data.platform_l_inputs, data.platform_l_ic,
-                                      top_est)
+    lin = linearise(data, est, hist, a0, a1, base_pose, actuator_forces)
+    sweeps = [riccati_sweep(mats, lin.bottom_poses[j].astype(lin.dtype))
+              for j, mats in enumerate(lin.element_u)]
     s_tops = np.array([sw[0][-1] for sw in sweeps])
     e_tops = np.array([sw[1][-1] for sw in sweeps])
-    system, right = top_boundary_system(rows, rhs, s_tops, e_tops)
+    system, right = top_boundary_system(lin.rows, lin.rhs, s_tops, e_tops)
     top_loads, cond = solve_boundary(system, right, with_condition)
     top_loads = top_loads.reshape(n, 6)
-    states = np.full((n, data.max_points, 13), np.nan, dtype=dtype)
-    body_u = np.zeros((len(data.body_mass), 6), dtype=dtype)
-    hinge_u = np.zeros((len(data.hinge_frames), 6), dtype=dtype)
-    loads = np.zeros((n, 6), dtype=dtype)
-    tops = np.zeros((n, 13), dtype=dtype)
+    chains = []
     for j in range(n):
         s, e, a = sweeps[j]
-        chain = riccati_recover(element_u[j], s, e, a, top_loads[j])
+        chain = riccati_recover(lin.element_u[j], s, e, a, top_loads[j])
         # the bottom pose is prescribed: keep it exactly (the sweep reproduces it to
         # rounding, S_0 = 0)
-        chain[0, 0:6] = bottom_poses[j]
-        states[j, :len(chain)] = chain
-        loads[j] = chain[0, 6:12]
-        for k in range(len(element_u[j])):
-            z = chain[k]
-            if k % 2 == 0:
-                h = data.branch_hinges[j][k // 2]
-                d, phi = el.hinge_deformation(hinge_lin[h], z)
-                hinge_u[h] = np.concatenate([d, phi])
-            else:
-                b = data.branch_bodies[j][k // 2]
-                body_u[b] = el.body_newmark_variables(body_lin[b], data.body_l_ic[b], z)
-        tops[j] = chain[-1]
-    psi_c, r_ic = el.lever(plin, data.platform_l_ic)
-    top1 = tops[0]
-    platform_u = np.concatenate([top1[:3] + r_ic + psi_c @ (top1[3:6] - plin.theta),
-                                 top1[3:6]])
-    return PassResult(body_u, hinge_u, platform_u, loads, states, cond)
+        chain[0, 0:6] = lin.bottom_poses[j]
+        chains.append(chain)
+    loads = np.array([chain[0, 6:12] for chain in chains])
+    return recover(data, lin, chains, loads, cond)

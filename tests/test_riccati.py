@@ -23,7 +23,7 @@ import pytest
 
 from isolator_tmm.assembly import Estimate, History, assembly_data, run_pass
 from isolator_tmm.excitation import HarmonicBaseMotion, StaticBase
-from isolator_tmm.layout import Branch, HingeSpec, Layout, RigidBodySpec, three_upu_layout
+from isolator_tmm.layout import Branch, HingeSpec, Layout, RigidBodySpec, build_layout
 from isolator_tmm.model import IsolatorModel
 from isolator_tmm.riccati import riccati_recover, riccati_sweep, run_pass_riccati
 from isolator_tmm.simulation import Simulation, SimulationError, solve_static
@@ -171,7 +171,7 @@ def test_three_upu_riccati_steps_keep_newtons_law_and_match_the_plain_product() 
     that, the momentum balance is held to the Riccati solution's own accuracy.
     """
     model = IsolatorModel().with_solver(dt=1e-4)
-    sims = {t: Simulation(model, layout=three_upu_layout(model), backend="numpy",
+    sims = {t: Simulation(model, layout=build_layout(model), backend="numpy",
                           transfer=t) for t in ("plain", "riccati")}
     outs = {t: [sim.step() for _ in range(20)] for t, sim in sims.items()}
     ric = sims["riccati"]
