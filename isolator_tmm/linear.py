@@ -311,23 +311,34 @@ def _modes_in_circle(eq: Equilibrium, f_max_hz: float, quadrature: int, seed: in
              if abs(v) < radius and v.imag >= -1e-6 * radius]
     found.sort(key=abs)
     result: list[Mode] = []
+    weights = np.array([1, 1, 1, .05, .05, .05])
+    done: list[complex] = []
     for s in found:
+        if any(abs(o - s) < 1e-6 * abs(s) for o in done):
+            continue
         twins = [o for o in found if abs(o - s) < 1e-6 * abs(s)]
+        done += twins
         s = _newton_polish(eq, s, scale, len(twins))
         if abs(s.imag) < 1e-9 * abs(s):
             s = complex(s.real, 0.0)
         elif s.imag < 0:
             continue        # the conjugate of one kept in the upper half plane
         _, sv_s, vh = np.linalg.svd(_scaled_matrix(eq, s, scale))
-        if sv_s[-1] > 1e-8 * sv_s[0]:
+        null = [k for k in range(len(twins)) if sv_s[-1 - k] <= 1e-8 * sv_s[0]]
+        if not null:
             # the Hankel reduction leaves spurious values of noise; a true eigenvalue
             # makes D(s) singular to round-off after the polish
             continue
-        # members of a repeated eigenvalue take successive null vectors
-        member = sum(1 for m in result if abs(m.eigenvalue - s) < 1e-6 * abs(s))
-        vec = vh[-1 - min(member, len(twins) - 1)].conj()
-        shape = platform_shape(eq, harmonic_system(eq, s), scale[1] * vec)
-        peak = shape[np.argmax(np.abs(shape * np.array([1, 1, 1, .05, .05, .05])))]
-        result.append(Mode(s, shape / peak))
+        system = harmonic_system(eq, s)
+        shapes = np.array([platform_shape(eq, system, scale[1] * vh[-1 - k].conj())
+                           for k in null])
+        if len(shapes) > 1:
+            # a repeated eigenvalue: any basis of its null space is right; take the
+            # orthonormal one of the platform motions so that the pair reads as two
+            shapes = (np.linalg.svd(shapes * weights, full_matrices=False)[2]
+                      / weights)[:len(shapes)]
+        for shape in shapes:
+            peak = shape[np.argmax(np.abs(shape * weights))]
+            result.append(Mode(s, shape / peak))
     result.sort(key=lambda m: (m.frequency_hz, m.eigenvalue.imag))
     return result
