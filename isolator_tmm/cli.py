@@ -1,5 +1,5 @@
 """The command line: ``isolator-tmm simulate``, ``static``, ``modes``, ``frf``, ``sweep``,
-``calibrate`` and ``build-fmu``.
+``calibrate``, ``batch`` and ``build-fmu``.
 
 Every failure the user can cause (a bad option, value or config file) ends as one line on
 stderr and exit status 2, with no traceback and no output file left behind; a solver that
@@ -28,6 +28,7 @@ from .model import IsolatorModel, ModelError, load_model
 from .outputs import output_unit
 
 if TYPE_CHECKING:
+    from .batch import BatchResult
     from .frequency import FrequencyResponse
     from .linear import Mode
     from .shaker import SweepRecord
@@ -96,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="print one JSON object keyed by the output names")
     static.set_defaults(handler=run_static)
     _add_frequency_commands(commands, model_options)
+    add_batch_command(commands)
     add_build_fmu_command(commands)
     return parser
 
@@ -449,6 +451,91 @@ def run_calibrate(args: argparse.Namespace) -> int:
     if args.save is not None:
         print(f"wrote {args.save}", file=sys.stderr if args.json else sys.stdout)
     return 0
+
+
+# ------------------------------------------------------------------ batch sweeps
+def add_batch_command(commands: argparse._SubParsersAction) -> None:
+    """The batch subcommand: many cases of the simulate run (isolator_tmm.batch)."""
+    batch = commands.add_parser(
+        "batch", help="run a parameter sweep of the simulate case on local processes",
+        description="Run the cartesian product of the --param values, each case the "
+                    "simulate run (eq. 22 base motion from static equilibrium), on "
+                    "local worker processes. Prints the peak-to-peak of the platform "
+                    "motion of each case after --settle; --out writes every output's.")
+    batch.add_argument("--config", metavar="FILE.toml", type=Path,
+                       help="base model (TOML); default: the MODEL.md benchmark")
+    batch.add_argument("--param", metavar="KEY=VALUES", action="append", default=[],
+                       help="a swept parameter: a config key (motor.k_axial, "
+                            "lower_hinge.k_rotation[0], ...) or excitation.amplitude [m] "
+                            "or excitation.frequency [Hz], = a,b,c or start:stop:count; "
+                            "repeat for a grid")
+    batch.add_argument("--t-end", metavar="s", type=_POSITIVE,
+                       help="end time of every case (overrides solver.t_end)")
+    batch.add_argument("--settle", metavar="s", type=_number(float, 0.0, False,
+                                                             "a finite number >= 0"),
+                       help="summarise the samples after s seconds (default half the run)")
+    batch.add_argument("--workers", metavar="N", type=_number(int, 1, False,
+                                                              "an integer >= 1"),
+                       help="worker processes (default: the CPUs available)")
+    batch.add_argument("--out", metavar="FILE.csv", type=Path,
+                       help="write a CSV: one row per case, its parameters, the "
+                            "peak-to-peak of every output and the transmissibility")
+    batch.set_defaults(handler=run_batch_command)
+
+
+def run_batch_command(args: argparse.Namespace) -> int:
+    """The batch command: parse --param into a grid, run it, print and write a summary."""
+    from . import batch
+
+    axes: dict[str, list[float]] = {}
+    for text in args.param:
+        key, sep, values = text.partition("=")
+        if not sep or not key.strip():
+            raise CliError(f"--param {text}: expected KEY=VALUES, e.g. motor.k_axial=3000,9830")
+        try:
+            axes[key.strip()] = batch.parse_values(values)
+        except ValueError as exc:
+            raise CliError(f"--param {key.strip()}: {exc}") from None
+    model = load_model(args.config) if args.config is not None else IsolatorModel()
+    if args.t_end is not None:
+        model = model.with_solver(t_end=args.t_end)
+    t_end = model.solver.t_end
+    settle = 0.5 * t_end if args.settle is None else args.settle
+    if settle >= t_end:
+        raise CliError(f"--settle {settle:g} s must be shorter than the run ({t_end:g} s)")
+    if args.out is not None:
+        _check_output_path("--out", args.out)
+    cases = batch.grid(axes) if axes else [{}]
+    result = batch.run_batch(cases, model, workers=args.workers, progress=True)
+    if args.out is not None:
+        _write(args.out, lambda: result.to_csv(args.out, settle))
+    failed = [i for i, e in enumerate(result.errors) if e is not None]
+    print(batch_table(result, settle))
+    if args.out is not None:
+        print(f"wrote {args.out}")
+    if len(failed) == len(result):
+        raise CliError(f"every case failed; case 0: {result.errors[0]}", EXIT_SOLVER)
+    if failed:
+        print(f"{PROG}: note: {len(failed)} of {len(result)} cases failed (first: case "
+              f"{failed[0]}: {result.errors[failed[0]]})", file=sys.stderr)
+    return 0
+
+
+def batch_table(result: BatchResult, settle: float, rows: int = 20) -> str:
+    """The first rows cases: parameters and platform x, y, z peak-to-peak after settle."""
+    p2p = result.peak_to_peak(settle)[:, :3]
+    keys = list(result.parameters)
+    lines = [f"{len(result)} cases, t = {result.time[0]:g} .. {result.time[-1]:g} s; "
+             f"peak-to-peak after {settle:g} s",
+             " ".join([f"{'case':>5}", *(f"{k:>16}" for k in keys),
+                       *(f"{'platform_' + a + ' [m]':>16}" for a in "xyz")])]
+    for i in range(min(rows, len(result))):
+        values = [result.parameters[k][i] for k in keys]
+        lines.append(" ".join([f"{i:>5}", *(f"{float(v):>16.6g}" for v in values),
+                               *(f"{v:>16.6g}" for v in p2p[i])]))
+    if len(result) > rows:
+        lines.append(f"... {len(result) - rows} more cases (--out writes them all)")
+    return "\n".join(lines)
 
 
 def model_from_args(args: argparse.Namespace) -> IsolatorModel:
