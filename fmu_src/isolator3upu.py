@@ -19,7 +19,19 @@ Two properties of the pythonfmu 0.7 runtime shape the code below:
   status, ``do_step`` returns False (the runtime turns that into fmi2Discard), and every later
   step refuses to run until fmi2Reset or fmi2SetFMUstate.
 * the runtime re-executes this file's module-level code at every fmi2Instantiate, so that
-  code is cheap and idempotent.
+  code is cheap and idempotent; but the module stays the one of the first instance, whose
+  ``__file__`` names the first extraction of the FMU, which the host may have deleted since
+  (fmpy does after every run). Files are read from the instance's ``resources`` folder.
+
+The solver runs its compiled numba kernel where the host's Python has numba, else its numpy
+backend (parameter ``backend``). The kernel's module is bundled too but imported only if
+numba imports. numba caches the compiled code on disk next to the module's source and checks
+it against the source file's modification time; the FMU's resources folder is a new
+temporary folder at every extraction (fmpy, libcosim), so a cache there would never be found
+again and every process would compile anew (about 25 s). The kernel is therefore imported
+from a copy in a per-user folder named after this module, whose name carries the digest of
+the bundled sources (:func:`_stable_copy`); the copy is written once and never touched
+again, so that its cache stays valid across processes: each FMU build compiles once per user.
 """
 
 from __future__ import annotations
@@ -28,11 +40,14 @@ import copy
 import dataclasses
 import importlib
 import importlib.util
-import inspect
 import json
 import math
+import operator
+import os
+import re
 import sys
-from collections.abc import Callable, Sequence
+import tempfile
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -48,6 +63,7 @@ from pythonfmu import (
     Fmi2Variability,
     Integer,
     Real,
+    String,
 )
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
@@ -55,20 +71,33 @@ Array = NDArray[np.float64]
 
 #: isolator_tmm modules this slave imports; the builder bundles them and what they import.
 PACKAGE_MODULES = ("simulation", "model", "excitation", "layout", "outputs")
+#: bundled modules that may import numba (the builder allows it there only); imported only
+#: where numba imports, the package's simulation module loads them by name (no import
+#: statement), so a host without numba runs the numpy backend
+OPTIONAL_MODULES = ("kernel",)
+#: values of the parameter ``backend``: "auto" is numba where it imports, else numpy
+BACKENDS = ("auto", "numba", "numpy")
+#: environment variable naming the folder of the kernel copies (see _cache_root); "" or
+#: "off" imports the kernel from the resources folder (numba then compiles once per process)
+CACHE_ENV = "ISOLATOR_TMM_FMU_CACHE"
 #: file in the FMU's resources folder with start values that replace the defaults below
 DEFAULTS_FILE = "isolator3upu_defaults.json"
+#: file in the FMU's resources folder with the model (TOML) the FMU runs; default the 3-UPU
+MODEL_FILE = "isolator_model.toml"
 LINEAR, CUBIC = 1, 3
 
 
 def _load_package() -> ModuleType:
     """The bundled isolator_tmm under a private name, or the importable one when unbundled."""
+    name = f"_{__name__}_isolator_tmm"
+    if name in sys.modules:
+        # loaded by an earlier instance, and looked up first: __file__ still names that
+        # instance's extraction, which the host may have deleted (see the module docstring)
+        return sys.modules[name]
     bundled = Path(__file__).resolve().parent / "isolator_tmm"
     if not (bundled / "__init__.py").is_file():
         # imported from a source checkout (tests, the builder): use the package on sys.path
         return importlib.import_module("isolator_tmm")
-    name = f"_{__name__}_isolator_tmm"
-    if name in sys.modules:
-        return sys.modules[name]
     spec = importlib.util.spec_from_file_location(
         name, bundled / "__init__.py", submodule_search_locations=[str(bundled)])
     if spec is None or spec.loader is None:
@@ -80,13 +109,161 @@ def _load_package() -> ModuleType:
         # every module now, lazy ones too: a host may delete the unzipped FMU after the run
         # (fmpy does) while this process keeps the package for the next instance
         for path in sorted(bundled.glob("*.py")):
-            if path.stem != "__init__":
+            # the optional ones when first asked for (_compiled_kernel), not here: the
+            # builder, and a master that chooses backend numpy, need no numba
+            if path.stem != "__init__" and path.stem not in OPTIONAL_MODULES:
                 importlib.import_module(f"{name}.{path.stem}")
     except BaseException:
         for module in [m for m in sys.modules if m == name or m.startswith(f"{name}.")]:
             del sys.modules[module]
         raise
     return package
+
+
+def _cache_root() -> Path | None:
+    """Folder for the copies of the optional modules, None to use the resources folder.
+
+    ``$ISOLATOR_TMM_FMU_CACHE`` if set ("" or "off": None), else the user's cache folder
+    (``%LOCALAPPDATA%``, ``~/Library/Caches``, ``$XDG_CACHE_HOME`` or ``~/.cache``) /
+    isolator_tmm_fmu.
+    """
+    chosen = os.environ.get(CACHE_ENV)
+    if chosen is not None:
+        return None if chosen.strip().lower() in ("", "off") else Path(chosen)
+    if sys.platform == "win32":
+        base = os.environ.get("LOCALAPPDATA") or str(Path.home() / "AppData" / "Local")
+    elif sys.platform == "darwin":
+        base = str(Path.home() / "Library" / "Caches")
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "isolator_tmm_fmu"
+
+
+def _stable_copy(source: Path) -> Path:
+    """source, copied into the folder of this FMU build in _cache_root().
+
+    The folder is named after this module, whose name carries the digest of the bundled
+    sources. It is not shared with other builds even where the kernel's source is the same:
+    numba's cache index pickles the argument types, which name the private package of the
+    build that wrote it, and another package cannot load it (ModuleNotFoundError). An
+    identical copy already there is kept as it is: its modification time is part of
+    numba's cache key. Returns source itself where no copy can be written (read-only home
+    and the like): numba then compiles once per process.
+    """
+    root = _cache_root()
+    if root is None:
+        return source
+    data = source.read_bytes()
+    target = root / __name__ / source.name
+    try:
+        if target.is_file() and target.read_bytes() == data:
+            return target
+        target.parent.mkdir(parents=True, exist_ok=True)
+        # written aside and renamed: another process may be reading or writing it too
+        handle, partial = tempfile.mkstemp(dir=target.parent, prefix=f".{source.stem}-",
+                                           suffix=".py")
+        with os.fdopen(handle, "wb") as out:
+            out.write(data)
+        os.replace(partial, target)
+        return target
+    except OSError:
+        return source
+
+
+def _load_optional(package: ModuleType, source: Path) -> str | None:
+    """Import an optional module of the bundled package; None, or why it is absent."""
+    try:
+        # first, so that a host without numba gets no copy of the kernel in its cache
+        importlib.import_module("numba")
+    except Exception as exc:  # ImportError, or a numba that fails on this numpy
+        return f"numba does not import ({type(exc).__name__}: {exc})"
+    name = f"{package.__name__}.{source.stem}"
+    try:
+        spec = importlib.util.spec_from_file_location(name, _stable_copy(source))
+        if spec is None or spec.loader is None:
+            return f"cannot load {source}"
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    except Exception as exc:  # the numpy backend still runs; the reason goes to the log
+        sys.modules.pop(name, None)
+        return f"{source.stem} does not import ({type(exc).__name__}: {exc})"
+    setattr(package, source.stem, module)  # as an import statement binds a submodule
+    return None
+
+
+def _compiled_kernel(resources: str | None) -> str | None:
+    """Import the compiled kernel once per process; None when it is there, else why not.
+
+    resources : this instance's resources folder. The bundled copy is read from there, not
+        from next to ``__file__``: the runtime keeps the module of the first instance, whose
+        extraction a host may have deleted since (fmpy does after every run).
+
+    For the bundled package the outcome is kept on it (it outlives this module's
+    re-executions), so that the instances of one process agree and numba is asked once.
+    """
+    package = _TMM
+    if package.__name__ == "isolator_tmm":  # a source checkout (tests): its own kernel
+        try:
+            importlib.import_module("isolator_tmm.kernel")
+        except Exception as exc:
+            return f"kernel does not import ({type(exc).__name__}: {exc})"
+        return None
+    problems: dict[str, str | None] = package.__dict__.setdefault("_fmu_optional", {})
+    if "kernel" not in problems:
+        folder = Path(resources) if resources else Path(__file__).resolve().parent
+        problems["kernel"] = _load_optional(package, folder / "isolator_tmm" / "kernel.py")
+        if problems["kernel"] is None:
+            _call_compiled_directly(package.kernel, "_run_steps")
+    return problems["kernel"]
+
+
+def _type_key(value: Any) -> Any:
+    """What numba's type of an argument of the kernel's compiled steps depends on.
+
+    Arrays: dtype, dimensions, layout, writeability. Anything else: its class. That is
+    enough for the named tuples too, although their numba type depends on their fields:
+    they come only from kernel.Kernel (kernel_model, workspace), whose arrays have fixed
+    dtypes and layouts.
+    """
+    if isinstance(value, np.ndarray):
+        flags = value.flags
+        return (value.dtype.num, value.ndim, flags.c_contiguous, flags.f_contiguous,
+                flags.writeable)
+    return type(value)
+
+
+def _call_compiled_directly(module: ModuleType, name: str) -> None:
+    """Route calls of the numba function module.name past numba's argument typing.
+
+    numba caches the type of an argument by a fingerprint that, for a tuple, holds its
+    items only, not its class, and keeps the first type seen per fingerprint for the whole
+    process. The kernel's named tuples have the same items in every copy of the kernel,
+    so in a process that ran another copy first (the host's isolator_tmm, another build
+    of this FMU) every call here would miss its compiled code and be typed in Python:
+    0.4 ms a call, three times the compiled steps of a 1 ms communication step. Here the
+    compiled entry point is looked up once per combination of argument types (_type_key)
+    and then called as numba's dispatcher would call it.
+    """
+    dispatcher = getattr(module, name)
+    typeof = importlib.import_module("numba").typeof  # imported: the kernel is loaded
+    entries: dict[tuple[Any, ...], Callable[..., Any]] = {}
+
+    def call(*args: Any) -> Any:
+        key = tuple(_type_key(a) for a in args)
+        entry = entries.get(key)
+        if entry is not None:
+            return entry(*args)
+        result = dispatcher(*args)  # types the arguments; loads or compiles the code
+        try:
+            signature = tuple(typeof(a) for a in args)
+            entries[key] = dispatcher.overloads[signature].entry_point
+        except (AttributeError, KeyError):  # another numba: its dispatcher every time
+            pass
+        return result
+
+    call.__wrapped__ = dispatcher  # type: ignore[attr-defined]  # numba's, for inspection
+    setattr(module, name, call)
 
 
 _TMM = _load_package()
@@ -96,14 +273,11 @@ SimulationError = _mods["simulation"].SimulationError
 IsolatorModel = _mods["model"].IsolatorModel
 ModelError = _mods["model"].ModelError
 validate_model = _mods["model"].validate
+load_model = _mods["model"].load_model
 BaseMotion = _mods["excitation"].BaseMotion
 output_names = _mods["layout"].output_names
 output_unit = _mods["outputs"].output_unit
 output_meaning = _mods["outputs"].output_meaning
-# isolator_tmm may offer a compiled (numba) backend; the FMU asks for the numpy one, which
-# needs nothing beyond numpy and scipy in the host and whose state deep-copies (FMU state)
-_BACKEND = ({"backend": "numpy"} if "backend" in inspect.signature(Simulation).parameters
-            else {})
 
 
 # --------------------------------------------------------------------------- variables
@@ -114,13 +288,15 @@ class Variable:
     Attributes
     ----------
     name : variable name
-    kind : "real", "integer" or "boolean"
+    kind : "real", "integer", "boolean" or "string"
     causality : "input", "output" or "parameter"
     unit : FMI unit name (README "Using the FMU"), "" for a dimensionless or non-real variable
     description : one line, shown by importers
     start : start value of inputs and parameters (None for outputs)
     low, high : inclusive FMI min and max, None where there is none
     key : (section, field) of the IsolatorModel value the parameter sets, or None
+    choices : the values a string parameter accepts (checked at initialisation and by the
+        builder), None for other kinds
     """
 
     name: str
@@ -128,10 +304,11 @@ class Variable:
     causality: str
     unit: str
     description: str
-    start: float | int | bool | None = None
+    start: float | int | bool | str | None = None
     low: float | None = None
     high: float | None = None
     key: tuple[str, str] | None = None
+    choices: tuple[str, ...] | None = None
 
 
 def _fmi_unit(unit: str) -> str:
@@ -139,10 +316,11 @@ def _fmi_unit(unit: str) -> str:
     return unit.replace("*", ".").replace("^", "")
 
 
-def _model_parameter(name: str, section: str, field: str, description: str,
+def _model_parameter(model: Any, name: str, section: str, field: str, description: str,
                      kind: str = "real") -> Variable:
-    """A parameter whose unit, range and default come from the model's field metadata."""
-    default_section = getattr(IsolatorModel(), section)
+    """A parameter whose unit and range come from the model's field metadata, its start
+    value from the model (the one baked into the FMU)."""
+    default_section = getattr(model, section)
     meta = {f.name: f.metadata for f in dataclasses.fields(default_section)}[field]
     start = getattr(default_section, field)
     unit = _fmi_unit(meta.get("unit", "")) if kind == "real" else ""
@@ -158,7 +336,9 @@ def _model_parameter(name: str, section: str, field: str, description: str,
                     low, high, (section, field))
 
 
-def _variables() -> tuple[Variable, ...]:
+def _variables(model: Any) -> tuple[Variable, ...]:
+    """Every variable of the FMU of model, in value-reference order (one set per leg)."""
+    legs = model.branch_count
     pose = ("x", "y", "z", "rx", "ry", "rz")
     angle = {"rx": "theta_x", "ry": "theta_y", "rz": "theta_z"}
     rows: list[Variable] = []
@@ -171,11 +351,11 @@ def _variables() -> tuple[Variable, ...]:
             unit = "m"
         rows.append(Variable(f"base_{c}", "real", "input", unit,
                              f"{text}; reached at the end of the step it is set for", 0.0))
-    for i in range(1, 4):
+    for i in range(1, legs + 1):
         rows.append(Variable(f"actuator_force_{i}", "real", "input", "N",
                              f"actuator force of motor {i} along its axis, tension positive; "
                              f"interpolated linearly over the step", 0.0))
-    for name in output_names(3):
+    for name in output_names(legs):
         rows.append(Variable(name, "real", "output", output_unit(name), output_meaning(name)))
     for c in pose:
         if c in angle:
@@ -193,22 +373,22 @@ def _variables() -> tuple[Variable, ...]:
                                  f"acceleration of the upper platform's centre of mass along "
                                  f"{c}"))
     rows += [
-        _model_parameter("k_axial", "motor", "k_axial",
+        _model_parameter(model, "k_axial", "motor", "k_axial",
                          "axial stiffness of every motor hinge (the isolator's design value)"),
-        _model_parameter("c_axial", "motor", "c_axial",
+        _model_parameter(model, "c_axial", "motor", "c_axial",
                          "axial damping of every motor hinge (the isolator's design value)"),
-        _model_parameter("gravity_enabled", "gravity", "enabled",
+        _model_parameter(model, "gravity_enabled", "gravity", "enabled",
                          "gravity along -z on (true) or off (false)", kind="boolean"),
-        _model_parameter("g", "gravity", "g", "magnitude of the gravitational acceleration"),
-        _model_parameter("dt", "solver", "dt",
+        _model_parameter(model, "g", "gravity", "g", "magnitude of the gravitational acceleration"),
+        _model_parameter(model, "dt", "solver", "dt",
                          "internal time step of the solver (> 0); a communication step that is "
                          "no multiple of it ends with one shorter step"),
-        _model_parameter("newmark_iterations", "solver", "iterations",
+        _model_parameter(model, "newmark_iterations", "solver", "iterations",
                          "linearisation passes per internal step (1 = lagged single pass)",
                          kind="integer"),
-        _model_parameter("newmark_beta", "solver", "beta",
+        _model_parameter(model, "newmark_beta", "solver", "beta",
                          "Newmark beta (> 0; 0.25 with gamma 0.5 is the trapezoidal rule)"),
-        _model_parameter("newmark_gamma", "solver", "gamma",
+        _model_parameter(model, "newmark_gamma", "solver", "gamma",
                          "Newmark gamma (> 0.5 adds numerical damping; then beta >= "
                          "(gamma + 0.5)^2 / 4)"),
         Variable("interpolation", "integer", "parameter", "",
@@ -228,23 +408,70 @@ def _variables() -> tuple[Variable, ...]:
         rows.append(Variable(f"base_a{c}0", "real", "parameter", unit,
                              f"{what} at the start time: enters the initial state (and the "
                              f"cubic curve's history before the start)", 0.0))
+    # last, so that the value references of the variables before it stay as they were
+    rows.append(Variable("backend", "string", "parameter", "",
+                         "solver backend: auto = the compiled numba kernel where numba "
+                         "imports in the host's Python, else numpy; numba = the kernel or "
+                         "fail; numpy = the reference path, about 250 times slower, no "
+                         "compilation", "auto", choices=BACKENDS))
     return tuple(rows)
 
 
-#: every variable, in value-reference order
-VARIABLES: tuple[Variable, ...] = _variables()
-INPUTS = tuple(v.name for v in VARIABLES if v.causality == "input")
-BASE_INPUTS, FORCE_INPUTS = INPUTS[:6], INPUTS[6:]
-OUTPUTS = tuple(v.name for v in VARIABLES if v.causality == "output")
-MODEL_OUTPUTS = tuple(output_names(3))
-RATE_OUTPUTS = OUTPUTS[len(MODEL_OUTPUTS):len(MODEL_OUTPUTS) + 6]
-ACCELERATION_OUTPUTS = OUTPUTS[len(MODEL_OUTPUTS) + 6:]
-PARAMETERS = {v.name: v for v in VARIABLES if v.causality == "parameter"}
 START_VELOCITY = tuple(f"base_v{c}0" for c in ("x", "y", "z", "rx", "ry", "rz"))
 START_ACCELERATION = tuple(f"base_a{c}0" for c in ("x", "y", "z", "rx", "ry", "rz"))
 
 
+@dataclass(frozen=True)
+class VariableTable:
+    """The variables of the FMU of one model, and the name groups the slave works with."""
+
+    variables: tuple[Variable, ...]
+    inputs: tuple[str, ...]
+    base_inputs: tuple[str, ...]
+    force_inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    model_outputs: tuple[str, ...]
+    parameters: dict[str, Variable]
+
+
+def variable_table(model: Any) -> VariableTable:
+    """The variables of the FMU that runs model: its legs set the inputs and outputs."""
+    variables = _variables(model)
+    inputs = tuple(v.name for v in variables if v.causality == "input")
+    return VariableTable(
+        variables, inputs, inputs[:6], inputs[6:],
+        tuple(v.name for v in variables if v.causality == "output"),
+        tuple(output_names(model.branch_count)),
+        {v.name: v for v in variables if v.causality == "parameter"})
+
+
+def model_identifier(model: Any) -> str:
+    """FMI modelIdentifier (and FMU file stem) of the FMU of model: Isolator3UPU for the
+    3-UPU, IsolatorHexapod, or "Isolator" and the layout's name in CamelCase."""
+    special = {"3upu": "Isolator3UPU"}
+    name = model.name
+    if name in special:
+        return special[name]
+    words = [w for w in re.split(r"[^0-9A-Za-z]+", name) if w]
+    return "Isolator" + ("".join(w[:1].upper() + w[1:] for w in words) or "Custom")
+
+
+#: the FMU of the default model (the 3-UPU of MODEL.md): what an FMU without a baked
+#: model runs, and the table the README documents
+DEFAULT_TABLE = variable_table(IsolatorModel())
+VARIABLES: tuple[Variable, ...] = DEFAULT_TABLE.variables
+
+
 # ------------------------------------------------------------------------ input curves
+#: monomial coefficients (s^3, s^2, s, 1) of a cubic Hermite segment from its node values
+#: (p_a, span m_a, p_b, span m_b): the rows of _hermite's order-0 polynomials, transposed
+_HERMITE_TO_MONOMIAL = np.array([[2.0, 1.0, -2.0, 1.0],
+                                 [-3.0, -2.0, 3.0, -1.0],
+                                 [0.0, 1.0, 0.0, 0.0],
+                                 [1.0, 0.0, 0.0, 0.0]])
+_CUBIC_POWERS = np.array([3.0, 2.0, 1.0, 0.0])
+
+
 def _hermite(s: float, order: int) -> tuple[float, float, float, float]:
     """Cubic Hermite basis h00, h10, h01, h11 at s in [0, 1], or its 1st/2nd derivative."""
     if order == 0:
@@ -283,6 +510,9 @@ class InputCurve:
         self.start_rate2 = np.array(rate2, dtype=float)
         self.t_prev: float | None = None   # time and value of the node before t_a
         self.p_prev: Array | None = None
+        # the segment as a polynomial in s, for evaluate_many: rows s^3, s^2, s, 1
+        self.poly = np.zeros((4, len(self.p_b)))
+        self.poly[3] = self.p_b
 
     def advance(self, t_end: float, value: Array) -> None:
         """Start the segment from the current end (t_b) to the new value at t_end."""
@@ -298,12 +528,43 @@ class InputCurve:
         self.t_prev, self.p_prev = self.t_b, self.p_b
         self.t_a, self.p_a, self.m_a = self.t_b, self.p_b, self.m_b
         self.t_b, self.p_b = t_end, value
+        nodes = np.empty((4, len(value)))
+        nodes[0] = self.p_a
+        nodes[2] = value
         if self.cubic:
             a, b = span, self.t_a - t_prev
             self.m_b = (value * (2 * a + b) / (a * (a + b)) - self.p_a * (a + b) / (a * b)
                         + p_prev * a / (b * (a + b)))
+            np.multiply(self.m_a, span, out=nodes[1])
+            np.multiply(self.m_b, span, out=nodes[3])
+            self.poly = _HERMITE_TO_MONOMIAL @ nodes
         else:
             self.m_b = (value - self.p_a) / span
+            self.poly = np.zeros_like(nodes)
+            np.subtract(value, self.p_a, out=self.poly[2])
+            self.poly[3] = self.p_a
+
+    def powers(self, times: Array) -> Array:
+        """(len(times), 4) powers s^3, s^2, s, 1 of the segment parameter s at the times."""
+        span = self.t_b - self.t_a
+        s = np.asarray(times, dtype=float) - self.t_a
+        if span > 0.0:
+            s /= span
+        # internal steps accumulate time in floating point: stay on the segment
+        np.minimum(s, 1.0, out=s)
+        np.maximum(s, 0.0, out=s)
+        return s[:, None] ** _CUBIC_POWERS
+
+    def evaluate_many(self, times: Array, powers: Array | None = None) -> Array:
+        """(len(times), width) values of the curve at the times: evaluate(t, 0) as rows.
+
+        The polynomial of the segment in monomial form, all times in one matrix product
+        (a few microseconds, where evaluate costs that per time). It agrees with evaluate
+        to rounding (a few units in the last place of the values; it passes through the
+        end value to rounding, evaluate exactly). ``powers``: self.powers(times), computed
+        once for curves that share the segment's times (the base and force curves).
+        """
+        return (self.powers(times) if powers is None else powers) @ self.poly
 
     def evaluate(self, t: float, order: int = 0) -> Array:
         """Value (order 0), first or second time derivative of the curve at t."""
@@ -371,7 +632,7 @@ class Run:
     base: InputCurve
     forces: InputCurve
     time: float
-    outputs: dict[str, float]
+    outputs: list[float]
 
 
 @dataclass
@@ -384,8 +645,8 @@ class Snapshot:
     initialized: bool
 
 
-def _finite(values: Sequence[float]) -> bool:
-    return all(math.isfinite(v) for v in values)
+def _finite(values: Iterable[float]) -> bool:
+    return all(map(math.isfinite, values))
 
 
 class Isolator3UPU(Fmi2Slave):
@@ -393,29 +654,67 @@ class Isolator3UPU(Fmi2Slave):
     platform motion, branch strokes and forces, transmitted base force out."""
 
     author = "isolator-tmm"
-    description = (f"3-UPU parallel vibration isolator solved by the discrete-time transfer "
-                   f"matrix method (isolator_tmm {_TMM.__version__})")
+    # no class attribute description: pythonfmu prefers it to the instance's, set per model
     version = _TMM.__version__
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self._values: dict[str, Any] = {v.name: (0.0 if v.start is None else v.start)
-                                        for v in VARIABLES}
         self._run: Run | None = None
         self._error: str | None = None
         self._initialized = False
         self._t0 = 0.0
+        self._resources: str | None = kwargs.get("resources")
+        # the model baked into the FMU: its legs set the variables, so it is read here,
+        # where pythonfmu's builder too instantiates the class to write the modelDescription
         try:
-            self._values.update(self._bundled_defaults(kwargs.get("resources")))
+            self._base_model = self._bundled_model(self._resources)
+        except Exception as exc:  # any failure, see the module docstring
+            self._base_model = IsolatorModel()
+            self._fail(f"unreadable {MODEL_FILE} in the FMU: {type(exc).__name__}: {exc}")
+        model = self._base_model
+        table = self._table = (DEFAULT_TABLE if model == IsolatorModel()
+                               else variable_table(model))
+        self.modelName = model_identifier(model)
+        if model.name == "3upu":
+            self.description = (f"3-UPU parallel vibration isolator solved by the "
+                                f"discrete-time transfer matrix method (isolator_tmm "
+                                f"{_TMM.__version__})")
+        else:
+            self.description = (f"{model.branch_count}-leg parallel vibration isolator "
+                                f"'{model.name}' solved by the discrete-time transfer matrix "
+                                f"method (isolator_tmm {_TMM.__version__})")
+        self._values: dict[str, Any] = {v.name: (0.0 if v.start is None else v.start)
+                                        for v in table.variables}
+        try:
+            self._values.update(self._bundled_defaults(self._resources))
         except Exception as exc:  # any failure, see the module docstring
             self._fail(f"unreadable {DEFAULTS_FILE} in the FMU: {type(exc).__name__}: {exc}")
-        for var in VARIABLES:
+        for var in table.variables:
             self.register_variable(self._fmi_variable(var))
+        # the per-step paths below read these instead of pythonfmu's variable objects:
+        # value reference -> name of every Real variable (get_real), of every input
+        # (set_real); the inputs in base, force order as one tuple getter
+        self._real_names = {vr: v.name for vr, v in self.vars.items() if isinstance(v, Real)}
+        inputs = set(table.inputs)
+        self._input_names = {vr: n for vr, n in self._real_names.items() if n in inputs}
+        self._read_inputs = operator.itemgetter(*table.inputs)
+        self._n_base = len(table.base_inputs)
+        #: (h, dt) -> internal steps, count of full ones, powers of s at the full ones
+        self._grids: dict[tuple[float, float], tuple[list[float | None], int, Array]] = {}
 
     # -- variables -------------------------------------------------------------------
     @staticmethod
-    def _bundled_defaults(resources: str | None) -> dict[str, Any]:
+    def _bundled_model(resources: str | None) -> Any:
+        """The model the builder baked into this FMU (its TOML), or the default 3-UPU."""
+        if not resources:
+            return IsolatorModel()
+        path = Path(resources) / MODEL_FILE
+        if not path.is_file():
+            return IsolatorModel()
+        return load_model(path)
+
+    def _bundled_defaults(self, resources: str | None) -> dict[str, Any]:
         """Start values the builder baked into this FMU (build_fmu(parameters=...))."""
         if not resources:
             return {}
@@ -423,10 +722,11 @@ class Isolator3UPU(Fmi2Slave):
         if not path.is_file():
             return {}
         data = json.loads(path.read_text(encoding="utf-8"))
-        return {k: v for k, v in data.items() if k in PARAMETERS}
+        return {k: v for k, v in data.items() if k in self._table.parameters}
 
     def _fmi_variable(self, var: Variable) -> Any:
-        kind = {"real": Real, "integer": Integer, "boolean": Boolean}[var.kind]
+        kind = {"real": Real, "integer": Integer, "boolean": Boolean, "string": String}[
+            var.kind]
         name = var.name
         getter: Callable[[], Any] = lambda: self._values[name]  # noqa: E731
         if var.causality == "output":
@@ -453,14 +753,34 @@ class Isolator3UPU(Fmi2Slave):
             self._fail(f"parameter {name} is fixed: set it before fmi2ExitInitializationMode "
                        f"(got {value!r} after initialisation; call fmi2Reset to change it)")
             return
-        kind = PARAMETERS[name].kind
+        kind = self._table.parameters[name].kind
+        if kind == "string":
+            self._values[name] = str(value)  # its choices are checked at initialisation
+            return
         self._values[name] = bool(value) if kind == "boolean" else (
             int(value) if kind == "integer" else float(value))
 
     # the pythonfmu accessors raise on a wrong value reference; an exception must not
     # reach the C layer, and the value list must keep its length
     def get_real(self, vrs: list[int]) -> list[float]:
-        return self._guarded_get(super().get_real, vrs, math.nan)
+        # every variable's getter reads self._values; this skips pythonfmu's per-variable
+        # type checks and getter calls: 2 us instead of 6 us for the 27 outputs, which a
+        # master reads at every communication step
+        values, names = self._values, self._real_names
+        try:
+            return [values[names[vr]] for vr in vrs]
+        except (KeyError, TypeError):  # not a Real variable: pythonfmu's path says which
+            return self._guarded_get(super().get_real, vrs, math.nan)
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        # the inputs, which a master sets at every communication step, go straight into
+        # self._values (checked at the next doStep); anything else takes pythonfmu's path
+        store, names = self._values, self._input_names
+        try:
+            for vr, value in zip(vrs, values, strict=True):
+                store[names[vr]] = float(value)
+        except (KeyError, TypeError, ValueError):
+            self._guarded_set(super().set_real, vrs, values)
 
     def get_integer(self, vrs: list[int]) -> list[int]:
         return self._guarded_get(super().get_integer, vrs, 0)
@@ -468,14 +788,17 @@ class Isolator3UPU(Fmi2Slave):
     def get_boolean(self, vrs: list[int]) -> list[bool]:
         return self._guarded_get(super().get_boolean, vrs, False)
 
-    def set_real(self, vrs: list[int], values: list[float]) -> None:
-        self._guarded_set(super().set_real, vrs, values)
-
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
         self._guarded_set(super().set_integer, vrs, values)
 
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
         self._guarded_set(super().set_boolean, vrs, values)
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        return self._guarded_get(super().get_string, vrs, "")
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        self._guarded_set(super().set_string, vrs, values)
 
     def _guarded_get(self, get: Callable[[list[int]], list[Any]], vrs: list[int],
                      fill: Any) -> list[Any]:
@@ -518,9 +841,10 @@ class Isolator3UPU(Fmi2Slave):
 
     def _model(self) -> Any:
         """The IsolatorModel of the parameters, validated (ModelError names the field)."""
-        model = IsolatorModel()
+        model = self._base_model
+        parameters = self._table.parameters
         changes: dict[str, dict[str, Any]] = {}
-        for var in PARAMETERS.values():
+        for var in parameters.values():
             if var.key is not None:
                 section, field = var.key
                 changes.setdefault(section, {})[field] = self._values[var.name]
@@ -534,7 +858,7 @@ class Isolator3UPU(Fmi2Slave):
         try:
             return validate_model(model)
         except ModelError as exc:
-            names = {f"{v.key[0]}.{v.key[1]}": v.name for v in PARAMETERS.values() if v.key}
+            names = {f"{v.key[0]}.{v.key[1]}": v.name for v in parameters.values() if v.key}
             culprit = next((n for key, n in names.items() if str(exc).startswith(key)), None)
             prefix = f"parameter {culprit}: " if culprit else ""
             raise ModelError(f"{prefix}{exc}") from None
@@ -544,38 +868,88 @@ class Isolator3UPU(Fmi2Slave):
         if interpolation not in (LINEAR, CUBIC):
             raise ValueError(f"parameter interpolation = {interpolation!r}: must be "
                              f"{LINEAR} (linear) or {CUBIC} (cubic)")
+        table = self._table
         problems = [f"{n} = {self._values[n]!r}"
-                    for n in (*INPUTS, *START_VELOCITY, *START_ACCELERATION)
+                    for n in (*table.inputs, *START_VELOCITY, *START_ACCELERATION)
                     if not math.isfinite(self._values[n])]
         if problems:
             raise ValueError(f"non-finite start values: {', '.join(problems)}")
+        backend = self._values["backend"]
+        if backend not in BACKENDS:
+            raise ValueError(f"parameter backend = {backend!r}: must be one of "
+                             f"{', '.join(BACKENDS)}")
         model = self._model()
         t0 = self._t0
-        base = InputCurve(t0, self._input_vector(BASE_INPUTS),
+        legs = len(table.force_inputs)
+        base = InputCurve(t0, self._input_vector(table.base_inputs),
                           self._input_vector(START_VELOCITY),
                           self._input_vector(START_ACCELERATION), interpolation == CUBIC)
-        forces = InputCurve(t0, self._input_vector(FORCE_INPUTS), np.zeros(3), np.zeros(3),
-                            cubic=False)
+        forces = InputCurve(t0, self._input_vector(table.force_inputs), np.zeros(legs),
+                            np.zeros(legs), cubic=False)
         with np.errstate(all="ignore"):
-            sim = Simulation(model, CurveBaseMotion(base), CurveForces(forces), **_BACKEND)
+            sim = self._simulation(backend, model, base, forces)
             if t0 != 0.0:
                 sim.reset(t0)
         outputs = self._outputs_of(sim)
-        if not _finite(list(outputs.values())):
+        if not _finite(outputs):
             raise SimulationError("the static equilibrium gave non-finite outputs")
         self._run = Run(sim, base, forces, t0, outputs)
-        self._values.update(outputs)
+        self._values.update(zip(table.outputs, outputs, strict=True))
+        self._grids.clear()
+
+    def _simulation(self, backend: str, model: Any, base: InputCurve, forces: InputCurve
+                    ) -> Any:
+        """The solver on the chosen backend; "auto" falls back to numpy with a warning."""
+        motion, actuator = CurveBaseMotion(base), CurveForces(forces)
+        if backend == "numpy":
+            self.log("solver backend numpy (parameter backend)")
+            return Simulation(model, motion, actuator, backend="numpy")
+        problem = _compiled_kernel(self._resources)
+        if problem is None:
+            try:
+                # the first instance of a process loads or compiles the kernel here
+                sim = Simulation(model, motion, actuator, backend="numba")
+                where = getattr(getattr(_TMM, "kernel", None), "__file__", "?")
+                self.log(f"solver backend numba (compiled kernel {where})")
+                return sim
+            except SimulationError:
+                raise  # the model's own failure: numpy would fail alike
+            except Exception as exc:  # numba failing to compile on this host
+                if backend == "numba":
+                    raise
+                problem = f"the kernel does not compile ({type(exc).__name__}: {exc})"
+                if _TMM.__name__ != "isolator_tmm":  # the next instances: numpy at once
+                    _TMM.__dict__.setdefault("_fmu_optional", {})["kernel"] = problem
+        if backend == "numba":
+            raise ValueError(f"parameter backend = 'numba', but {problem}")
+        self.log(f"solver backend numpy (about 250 times slower than numba): {problem}",
+                 Fmi2Status.warning)
+        return Simulation(model, motion, actuator, backend="numpy")
 
     def _input_vector(self, names: Sequence[str]) -> Array:
         return np.array([self._values[n] for n in names], dtype=float)
 
-    @staticmethod
-    def _outputs_of(sim: Any) -> dict[str, float]:
-        values = {n: float(sim.current_outputs[n]) for n in MODEL_OUTPUTS}
-        platform = sim.state.platform
-        values.update(zip(RATE_OUTPUTS, (float(v) for v in platform[1]), strict=True))
-        values.update(zip(ACCELERATION_OUTPUTS, (float(v) for v in platform[2]), strict=True))
+    def _outputs_of(self, sim: Any) -> list[float]:
+        """The output values in the table's order: the model's, then the platform's rates
+        and accelerations (rows 1 and 2 of its u, v, a), as floats."""
+        current = sim.current_outputs
+        values = [float(current[n]) for n in self._table.model_outputs]
+        values += sim.state.platform[1:3].ravel().tolist()
         return values
+
+    def _grid(self, h: float, dt: float) -> tuple[list[float | None], int, Array]:
+        """Internal steps of a communication step h, and the powers of the curves'
+        parameter s at the ends of its full steps; the same for every step of the same h
+        (the usual fixed-step master), so they are computed once."""
+        grid = self._grids.get((h, dt))
+        if grid is None:
+            steps = internal_steps(h, dt)
+            full = steps.count(None)
+            s = np.minimum(np.cumsum(np.full(full, dt)) / h, 1.0)
+            grid = (steps, full, s[:, None] ** _CUBIC_POWERS)
+            if len(self._grids) < 64:
+                self._grids[(h, dt)] = grid
+        return grid
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
@@ -605,31 +979,45 @@ class Isolator3UPU(Fmi2Slave):
                        f"(steps must follow each other, or restore a state with "
                        f"fmi2SetFMUstate first)")
             return False
-        bad = [f"{n} = {self._values[n]!r}" for n in INPUTS
-               if not math.isfinite(self._values[n])]
-        if bad:
+        values = self._values
+        received = self._read_inputs(values)
+        if not _finite(received):
+            inputs = self._table.inputs
+            bad = [f"{n} = {values[n]!r}" for n in inputs if not math.isfinite(values[n])]
             self._fail(f"non-finite input at t = {t:.9g} s: {', '.join(bad)}")
             return False
         t_end = t + h
-        run.base.advance(t_end, self._input_vector(BASE_INPUTS))
-        run.forces.advance(t_end, self._input_vector(FORCE_INPUTS))
+        n_base = self._n_base
+        run.base.advance(t_end, np.array(received[:n_base]))
+        run.forces.advance(t_end, np.array(received[n_base:]))
         sim = run.sim
         # the master's clock is the reference; the solver accumulates its own steps
         sim.time = t
         with np.errstate(all="ignore"):
-            for dt in internal_steps(h, sim.coefficients.dt):
-                sim.step(dt)
+            if sim.backend == "numba":
+                steps, full, powers = self._grid(h, sim.coefficients.dt)
+                if full:
+                    # the inputs at every full step at once, one compiled call for all of
+                    # them (a step() each costs about twice as much); both curves span this
+                    # communication step, so they share the powers of s
+                    sim.advance(powers @ run.base.poly, powers @ run.forces.poly)
+                for dt in steps[full:]:  # the shorter last step, if any: the curve's end
+                    sim.step(dt)
+            else:
+                for dt in internal_steps(h, sim.coefficients.dt):
+                    sim.step(dt)
         sim.time = t_end
         outputs = self._outputs_of(sim)
-        if not _finite(list(outputs.values())):
-            bad_out = ", ".join(n for n, v in outputs.items() if not math.isfinite(v))
+        if not _finite(outputs):
+            bad_out = ", ".join(n for n, v in zip(self._table.outputs, outputs, strict=True)
+                                if not math.isfinite(v))
             self._fail(f"solver diverged in the step from t = {t:.9g} s to {t_end:.9g} s: "
                        f"non-finite {bad_out} (smaller dt, more newmark_iterations, or a "
                        f"gentler base motion)")
             return False
         run.time = t_end
         run.outputs = outputs
-        self._values.update(outputs)
+        values.update(zip(self._table.outputs, outputs, strict=True))
         return True
 
     def terminate(self) -> None:

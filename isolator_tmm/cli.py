@@ -102,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="print one JSON object keyed by the output names")
     static.set_defaults(handler=run_static)
     _add_frequency_commands(commands, model_options)
-    add_build_fmu_command(commands)
+    add_build_fmu_command(commands, [model_options])
     return parser
 
 

@@ -2,9 +2,11 @@
 
 The slave (``fmu_src/isolator3upu.py``) is a thin shell over :mod:`isolator_tmm`; the FMU
 carries a copy of the package modules the slave imports, so that a host needs only a Python
-with numpy and scipy (see README "Using the FMU"). pythonfmu writes a modelDescription without
-units and with an incomplete ModelStructure; :func:`fix_model_description` adds the
-UnitDefinitions, units, ranges and InitialUnknowns.
+with numpy and scipy (see README "Using the FMU"). The compiled kernel is bundled as an
+optional module: the slave imports it only where numba imports, and runs the numpy backend
+otherwise. pythonfmu writes a modelDescription without units and with an incomplete
+ModelStructure; :func:`fix_model_description` adds the UnitDefinitions, units, ranges and
+InitialUnknowns.
 
 pythonfmu is imported only inside :func:`build_fmu`, so the rest of the command line works
 without it.
@@ -18,6 +20,7 @@ import hashlib
 import importlib.util
 import json
 import math
+import re
 import shutil
 import sys
 import tempfile
@@ -33,9 +36,14 @@ from .io import atomic_output
 MODEL_IDENTIFIER = "Isolator3UPU"
 FMU_FILE = f"{MODEL_IDENTIFIER}.fmu"
 SLAVE_STEM = "isolator3upu"
+#: the model TOML in the FMU's resources (the slave's MODEL_FILE)
+MODEL_FILE = "isolator_model.toml"
 PACKAGE = "isolator_tmm"
 #: third-party packages the bundled modules may import; anything else refuses the build
 ALLOWED_IMPORTS = frozenset({"numpy", "scipy", PACKAGE})
+#: what the slave's OPTIONAL_MODULES may import besides: the slave imports those modules
+#: only after numba did, and a host without it runs the numpy backend
+OPTIONAL_IMPORTS = frozenset({"numba"})
 
 #: FMI 2.0 BaseUnit exponents of every unit the variables use
 UNITS: dict[str, dict[str, int]] = {
@@ -62,15 +70,24 @@ def default_slave_source() -> Path:
 
 
 # ---------------------------------------------------------------------------- the bundle
-def _package_modules_of_slave(slave: Path) -> tuple[str, ...]:
-    """The slave's PACKAGE_MODULES tuple, read without importing the slave."""
+def _slave_tuple(slave: Path, name: str) -> tuple[str, ...] | None:
+    """A module-level tuple of strings of the slave, read without importing it."""
     tree = ast.parse(slave.read_text(encoding="utf-8"), filename=str(slave))
     for node in tree.body:
         target = node.targets[0] if isinstance(node, ast.Assign) else (
             node.target if isinstance(node, ast.AnnAssign) else None)
-        if isinstance(target, ast.Name) and target.id == "PACKAGE_MODULES" and node.value:
+        if isinstance(target, ast.Name) and target.id == name and node.value:
             return tuple(ast.literal_eval(node.value))
-    raise FmuBuildError(f"{slave}: no PACKAGE_MODULES tuple (the isolator_tmm modules it uses)")
+    return None
+
+
+def _package_modules_of_slave(slave: Path) -> tuple[str, ...]:
+    """The slave's PACKAGE_MODULES tuple, read without importing the slave."""
+    modules = _slave_tuple(slave, "PACKAGE_MODULES")
+    if modules is None:
+        raise FmuBuildError(f"{slave}: no PACKAGE_MODULES tuple (the isolator_tmm modules it "
+                            f"uses)")
+    return modules
 
 
 def _imports(path: Path) -> tuple[set[str], set[str]]:
@@ -103,11 +120,16 @@ def _imports(path: Path) -> tuple[set[str], set[str]]:
 
 
 def bundle_modules(slave: Path | None = None, package_dir: Path | None = None) -> list[str]:
-    """Package modules the slave needs: its PACKAGE_MODULES and all they import, anywhere.
+    """Package modules the slave needs: its PACKAGE_MODULES and all they import, anywhere,
+    and its OPTIONAL_MODULES (if it has that tuple) and all they import.
 
     Function-level (lazy) imports count too, so that no code path of the bundled modules can
     reach a module that is not in the FMU. Raises FmuBuildError if a bundled module imports a
-    package other than numpy, scipy and the standard library (matplotlib, exudyn, ...).
+    package other than numpy, scipy and the standard library (matplotlib, exudyn, ...); an
+    optional module may import numba as well (OPTIONAL_IMPORTS), the modules it imports may
+    not, and no other bundled module may import an optional one by an import statement
+    (that would make numba a requirement again; the package loads them by name and handles
+    their absence).
 
     Returns
     -------
@@ -115,7 +137,8 @@ def bundle_modules(slave: Path | None = None, package_dir: Path | None = None) -
     """
     slave = default_slave_source() if slave is None else slave
     package_dir = Path(__file__).resolve().parent if package_dir is None else package_dir
-    todo = list(_package_modules_of_slave(slave))
+    optional = set(_slave_tuple(slave, "OPTIONAL_MODULES") or ())
+    todo = list(_package_modules_of_slave(slave)) + sorted(optional)
     found: set[str] = set()
     stdlib = set(sys.stdlib_module_names) | {"__future__"}
     while todo:
@@ -128,16 +151,27 @@ def bundle_modules(slave: Path | None = None, package_dir: Path | None = None) -
                                 f"in {package_dir} (subpackages are not bundled)")
         found.add(name)
         inner, outer = _imports(path)
-        foreign = sorted(outer - stdlib - ALLOWED_IMPORTS)
+        allowed = ALLOWED_IMPORTS | (OPTIONAL_IMPORTS if name in optional else frozenset())
+        foreign = sorted(outer - stdlib - allowed)
         if foreign:
+            extra = (f" (and {', '.join(sorted(OPTIONAL_IMPORTS))} in its optional modules "
+                     f"{', '.join(sorted(optional))})" if optional else "")
             raise FmuBuildError(f"{PACKAGE}/{name}.py imports {', '.join(foreign)}: the FMU "
-                                f"may need only numpy and scipy besides the standard library")
+                                f"may need only numpy and scipy besides the standard "
+                                f"library{extra}")
+        needs_optional = sorted(inner & optional - {name})
+        if needs_optional and name not in optional:
+            raise FmuBuildError(f"{PACKAGE}/{name}.py imports {', '.join(needs_optional)}, "
+                                f"which the FMU bundles as optional (they may import numba): "
+                                f"load them by name where their ImportError is handled")
         todo += sorted(inner - found)
     return ["__init__", *sorted(found - {"__init__"})]
 
 
-def _digest(slave: Path, package_dir: Path, modules: Iterable[str]) -> str:
+def _digest(slave: Path, package_dir: Path, modules: Iterable[str], model_text: str = ""
+            ) -> str:
     h = hashlib.sha256(slave.read_bytes())
+    h.update(model_text.encode())
     for name in modules:
         h.update(name.encode())
         h.update((package_dir / f"{name}.py").read_bytes())
@@ -164,6 +198,14 @@ def _check_parameters(parameters: Mapping[str, Any], variables: Iterable[Any]) -
             raise FmuBuildError(f"unknown FMU parameter {name!r} (known: {', '.join(known)})")
         if var.kind == "boolean":
             ok = isinstance(value, bool)
+        elif var.kind == "string":
+            choices = getattr(var, "choices", None)
+            if not (isinstance(value, str) and (choices is None or value in choices)):
+                raise FmuBuildError(f"parameter {name} = {value!r}: must be "
+                                    + (f"one of {', '.join(map(repr, choices))}" if choices
+                                       else "a string"))
+            checked[name] = value
+            continue
         elif var.kind == "integer":
             ok = isinstance(value, int) and not isinstance(value, bool)
         else:
@@ -260,13 +302,20 @@ def _rewrite_fmu(source: Path, target: Path, variables: Iterable[Any]) -> None:
 
 
 # ----------------------------------------------------------------------------- the build
-def build_fmu(out_dir: Path, *, parameters: Mapping[str, Any] | None = None,
+def build_fmu(out_dir: Path, *, model: Any = None, parameters: Mapping[str, Any] | None = None,
               slave_source: Path | None = None) -> Path:
-    """Build ``Isolator3UPU.fmu`` in out_dir (created if missing) and return its path.
+    """Build the FMU of model in out_dir (created if missing) and return its path.
+
+    The file is ``Isolator3UPU.fmu`` for the 3-UPU, ``IsolatorHexapod.fmu`` for the
+    hexapod, ``Isolator<Name>.fmu`` for a layout of another name (the slave's
+    model_identifier). The model goes into the FMU as TOML (the slave's MODEL_FILE); its
+    legs set the inputs and outputs (``actuator_force_<i>``, ``branch<i>_*``) and its values
+    the parameters' start values.
 
     Parameters
     ----------
     out_dir : folder of the FMU; an existing FMU there is replaced atomically.
+    model : the IsolatorModel the FMU runs; default the 3-UPU of MODEL.md.
     parameters : start values of FMU parameters baked into this FMU, by variable name
         (e.g. ``{"k_axial": 72500.0}``, N/m); default the MODEL.md values.
     slave_source : the slave script; default ``fmu_src/isolator3upu.py`` of the checkout.
@@ -286,11 +335,16 @@ def build_fmu(out_dir: Path, *, parameters: Mapping[str, Any] | None = None,
     if not slave.is_file():
         raise FmuBuildError(f"the FMU slave {slave} does not exist; build_fmu needs a source "
                             f"checkout of isolator-tmm (fmu_src/ is not part of the wheel)")
+    from .model import IsolatorModel, model_to_toml, validate
+
+    model = validate(IsolatorModel() if model is None else model)
+    model_text = model_to_toml(model)
     package_dir = Path(__file__).resolve().parent
     modules = bundle_modules(slave, package_dir)
+    identifier = _identifier_of(slave, model)
     # a digest in the module name keeps two different FMU files in one process apart:
     # the runtime imports the slave by module name, and a name already imported wins
-    stem = f"{SLAVE_STEM}_{_digest(slave, package_dir, modules)}"
+    stem = f"{identifier.lower()}_{_digest(slave, package_dir, modules, model_text)}"
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path_before = list(sys.path)
@@ -308,8 +362,11 @@ def build_fmu(out_dir: Path, *, parameters: Mapping[str, Any] | None = None,
             script = staging / f"{stem}.py"
             shutil.copy2(slave, script)
             project_files = [bundle]
+            (staging / MODEL_FILE).write_text(model_text, encoding="utf-8")
+            project_files.append(staging / MODEL_FILE)
             slave_module = _load_slave(script, stem)
-            values = _check_parameters(parameters or {}, slave_module.VARIABLES)
+            variables = slave_module.variable_table(model).variables
+            values = _check_parameters(parameters or {}, variables)
             if values:
                 defaults = staging / slave_module.DEFAULTS_FILE
                 defaults.write_text(json.dumps(values, indent=1), encoding="utf-8")
@@ -319,9 +376,11 @@ def build_fmu(out_dir: Path, *, parameters: Mapping[str, Any] | None = None,
                 canGetAndSetFMUstate=True, canSerializeFMUstate=False,
                 canHandleVariableCommunicationStepSize=True, canInterpolateInputs=False,
                 canBeInstantiatedOnlyOncePerProcess=False, needsExecutionTool=True)
-            target = out_dir / FMU_FILE
+            target = out_dir / f"{identifier}.fmu"
+            if Path(built).name != target.name:
+                raise FmuBuildError(f"pythonfmu wrote {Path(built).name}, not {target.name}")
             with atomic_output(target) as partial:
-                _rewrite_fmu(Path(built), partial, slave_module.VARIABLES)
+                _rewrite_fmu(Path(built), partial, variables)
             return target
     finally:
         # pythonfmu imports the script from the staging folder and leaves it on sys.path:
@@ -332,51 +391,117 @@ def build_fmu(out_dir: Path, *, parameters: Mapping[str, Any] | None = None,
         sys.modules.update(kept)
 
 
+def _identifier_of(slave: Path, model: Any) -> str:
+    """The slave's model_identifier(model), computed by a throwaway import of the slave."""
+    module = _load_slave(slave, f"{SLAVE_STEM}_identifier")
+    try:
+        return str(module.model_identifier(model))
+    finally:
+        sys.modules.pop(f"{SLAVE_STEM}_identifier", None)
+
+
+def fmu_file_name(model: Any = None, slave_source: Path | None = None) -> str:
+    """File name of the FMU build_fmu writes for model (default the 3-UPU)."""
+    from .model import IsolatorModel
+
+    slave = default_slave_source() if slave_source is None else Path(slave_source)
+    return f"{_identifier_of(slave, IsolatorModel() if model is None else model)}.fmu"
+
+
 # -------------------------------------------------------------------------- documentation
-def variables_markdown(slave_source: Path | None = None) -> str:
+#: what stands for the leg number in the documented table
+LEG = "<i>"
+
+
+def _leg_pattern(name: str, description: str) -> tuple[str, str]:
+    """A per-leg variable's name and description with its leg number replaced by LEG."""
+    match = re.fullmatch(r"(branch)(\d+)(_.*)|(actuator_force_)(\d+)", name)
+    if match is None:
+        return name, description
+    leg = match.group(2) or match.group(5)
+    pattern = name[:match.start(2 if match.group(2) else 5)] + LEG + (match.group(3) or "")
+    return pattern, re.sub(rf"\bmotor {leg}\b", f"motor {LEG}", description)
+
+
+def variables_markdown(slave_source: Path | None = None, model: Any = None) -> str:
     """Markdown table of the FMU's variables (name, causality, unit, start, meaning).
 
-    Generated from the slave's VARIABLES, the same table the modelDescription comes from;
-    README "Using the FMU" holds it between ``<!-- BEGIN fmu-variables -->`` and ``END`` markers.
+    Generated from the slave's variable table of model (default the 3-UPU), the same table
+    the modelDescription comes from. The variables of one leg are one row, with ``<i>``
+    (LEG) for the leg number: ``actuator_force_<i>`` stands for actuator_force_1 ... _n in
+    this order, n the FMU's number of legs. README "Using the FMU" holds it between
+    ``<!-- BEGIN fmu-variables -->`` and ``END`` markers.
     """
     slave = _load_slave(default_slave_source() if slave_source is None else slave_source,
                         f"{SLAVE_STEM}_doc")
+    table = slave.DEFAULT_TABLE if model is None else slave.variable_table(model)
     rows = ["| name | causality | unit | start | meaning |", "| --- | --- | --- | --- | --- |"]
-    for v in slave.VARIABLES:
-        start = "" if v.start is None else (str(v.start).lower() if isinstance(v.start, bool)
-                                            else f"{v.start:g}")
-        meaning = v.description.replace("|", "\\|")
-        rows.append(f"| `{v.name}` | {v.causality} | {v.unit or '-'} | {start} | {meaning} |")
+    for v in table.variables:
+        start = "" if v.start is None else (
+            str(v.start).lower() if isinstance(v.start, bool) else
+            v.start if isinstance(v.start, str) else f"{v.start:g}")
+        name, description = _leg_pattern(v.name, v.description)
+        row = (f"| `{name}` | {v.causality} | {v.unit or '-'} | {start} | "
+               f"{description.replace('|', chr(92) + '|')} |")
+        if row not in rows:
+            rows.append(row)
     return "\n".join(rows)
 
 
+def expand_variables_markdown(text: str, legs: int) -> list[tuple[str, ...]]:
+    """The rows (name, causality, unit, start, meaning) a variables_markdown table stands
+    for in an FMU of ``legs`` legs, in value-reference order; unit "-" as "", names bare."""
+    rows: list[tuple[str, ...]] = []
+    for line in text.splitlines()[2:]:
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", line)[1:-1]]
+        name, causality, unit, start, meaning = cells
+        name = name.strip("`")
+        meaning = meaning.replace("\\|", "|")
+        unit = "" if unit == "-" else unit
+        for i in range(1, legs + 1) if LEG in name else (None,):
+            if i is None:
+                rows.append((name, causality, unit, start, meaning))
+            else:
+                rows.append((name.replace(LEG, str(i)), causality, unit, start,
+                             meaning.replace(LEG, str(i))))
+    return rows
+
+
 # ------------------------------------------------------------------------- command line
-def add_build_fmu_command(subparsers: Any) -> argparse.ArgumentParser:
-    """Add ``build-fmu [--out DIR]`` to the subcommands of the isolator-tmm parser."""
+def add_build_fmu_command(subparsers: Any, parents: Iterable[argparse.ArgumentParser] = ()
+                          ) -> argparse.ArgumentParser:
+    """Add ``build-fmu [--out DIR] [--model M | --config FILE]`` to the subcommands of the
+    isolator-tmm parser; parents: the parsers of the model options (cli's)."""
     parser = subparsers.add_parser(
-        "build-fmu", help="build Isolator3UPU.fmu, an FMI 2.0 co-simulation FMU",
-        description="Build Isolator3UPU.fmu (FMI 2.0 co-simulation, pythonfmu) with the "
-                    "isolator_tmm solver inside. A host needs Python 3.11+ with numpy and "
-                    "scipy; see README.md, 'Using the FMU'.")
+        "build-fmu", parents=list(parents),
+        help="build Isolator3UPU.fmu (or the FMU of --model/--config), an FMI 2.0 "
+             "co-simulation FMU",
+        description="Build the FMI 2.0 co-simulation FMU (pythonfmu) of the model with the "
+                    "isolator_tmm solver inside: Isolator3UPU.fmu, IsolatorHexapod.fmu "
+                    "(--model hexapod) or Isolator<Name>.fmu for a --config layout of that "
+                    "name. A host needs Python 3.11+ with numpy and scipy, and runs the "
+                    "compiled solver where it has numba too; see README.md, 'Using the FMU'.")
     parser.add_argument("--out", metavar="DIR", type=Path, default=Path("."),
-                        help="folder to write Isolator3UPU.fmu to (default: .)")
+                        help="folder to write the FMU to (default: .)")
     parser.set_defaults(handler=run_build_fmu)
     return parser
 
 
 def run_build_fmu(args: argparse.Namespace) -> int:
     """The build-fmu command: refuses a missing folder (status 2), a failed build is 1."""
-    from .cli import EXIT_SOLVER, CliError
+    from .cli import EXIT_SOLVER, CliError, model_from_args
 
     out = Path(args.out)
     if not out.is_dir():
         raise CliError(f"--out {out}: folder does not exist")
+    has_model_options = hasattr(args, "config") and hasattr(args, "model")
+    model = model_from_args(args) if has_model_options else None
     try:
-        path = build_fmu(out)
+        path = build_fmu(out, model=model)
     except FmuBuildError as exc:
         raise CliError(f"cannot build the FMU: {exc}", EXIT_SOLVER) from None
     except OSError as exc:
-        raise CliError(f"cannot write '{out / FMU_FILE}': {exc.strerror or exc}",
-                       EXIT_SOLVER) from None
+        raise CliError(f"cannot write '{out / fmu_file_name(model)}': "
+                       f"{exc.strerror or exc}", EXIT_SOLVER) from None
     print(f"wrote {path}")
     return 0

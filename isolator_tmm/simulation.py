@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from types import ModuleType
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .assembly import AssemblyData, Estimate, History, PassResult, assembly_data, run_pass
 from .excitation import (
@@ -55,8 +55,8 @@ def _load_kernel() -> ModuleType | None:
     """The compiled kernel module, or None where numba does not import.
 
     Imported by name, not by an import statement: the FMU bundles this module with the
-    modules it imports and allows only numpy and scipy there (fmu_build), so inside an FMU
-    the kernel is absent and the numpy backend runs.
+    modules it imports and allows only numpy and scipy there (fmu_build); it bundles the
+    kernel as an optional module, which its slave imports only where numba imports.
     """
     try:
         return importlib.import_module(".kernel", __package__)
@@ -318,6 +318,11 @@ class Simulation:
                                np.zeros((0, len(self.names))),
                                None)
             return self.current_outputs
+        return self._step_numpy(c, t_new, pose, forces)
+
+    def _step_numpy(self, c: NewmarkCoefficients, t_new: float, pose: Array, forces: Array
+                    ) -> dict[str, float]:
+        """One step of the numpy backend to t_new, the base at ``pose``, given forces."""
         st = self.state
         body_b, body_h = newmark_history(c, st.body[:, 0], st.body[:, 1], st.body[:, 2])
         hinge_b, hinge_h = newmark_history(c, st.hinge[:, 0], st.hinge[:, 1], st.hinge[:, 2])
@@ -348,6 +353,60 @@ class Simulation:
         if abs(self.current_outputs["platform_z"] - pose[2]) > 10.0 * (
                 abs(self.data.platform_com0[2]) + 1.0):
             raise SimulationError(f"the platform left the workspace at t = {t_new:.6g} s")
+        return self.current_outputs
+
+    def step_times(self, count: int, dt: float | None = None) -> Array:
+        """(count,) times that the next ``count`` steps of dt (default the model's) reach, s.
+
+        Accumulated one step after the other (cumsum adds in order), so they are the same
+        floating-point numbers as ``step(dt)`` reaches when called count times.
+        """
+        size = self.coefficients.dt if dt is None else float(dt)
+        return np.cumsum(np.concatenate([[self.time], np.full(count, size)]))[1:]
+
+    def advance(self, poses: ArrayLike, forces: ArrayLike, dt: float | None = None
+                ) -> dict[str, float]:
+        """Advance len(poses) steps of dt (default the model's) with the given inputs.
+
+        The same as that many calls of ``step(dt)`` whose base motion and actuator give
+        ``poses[i]`` (m, rad) and ``forces[i]`` (N) at ``step_times(len(poses), dt)[i]``, the
+        end of step i; ``base`` and ``actuator`` are not called. For a caller that evaluates
+        its inputs at many steps at once (the FMU): the numba backend runs all steps in one
+        compiled call, where a step() costs about two to three steps inside one call. A
+        shorter last step is one ``step(dt_last)`` after this.
+
+        Parameters
+        ----------
+        poses : (k, 6) base poses, m and rad (Simulation.base's convention)
+        forces : (k, branches) actuator forces, N, tension positive
+        dt : step size, s; default the model's (its cached Newmark coefficients)
+
+        Returns the outputs at the new time (``current_outputs``). Raises ValueError for
+        arrays of other shapes, SimulationError for non-finite forces (before any step) and
+        as step() does for a diverging step (the state of the last good step kept).
+        """
+        c = self.coefficients if dt is None else NewmarkCoefficients(
+            dt, self.coefficients.beta, self.coefficients.gamma)
+        poses = np.ascontiguousarray(poses, dtype=float)
+        forces = np.ascontiguousarray(forces, dtype=float)
+        count, n = len(poses), self.data.n_branches
+        if poses.shape != (count, 6) or forces.shape != (count, n):
+            raise ValueError(f"advance needs poses (k, 6) and forces (k, {n}); got "
+                             f"{poses.shape} and {forces.shape}")
+        times = self.step_times(count, c.dt)
+        if not np.all(np.isfinite(forces)):
+            bad = int(np.argwhere(~np.isfinite(forces))[0, 0])
+            raise SimulationError(
+                f"actuator forces at t = {times[bad]:g} s: need {n} finite values, got "
+                f"{forces[bad]!r}")
+        if count == 0:
+            return self.current_outputs
+        if self._kernel is not None:
+            self._kernel_steps(c, times, poses, forces, np.full(count, -1, dtype=np.int64),
+                               np.zeros((0, len(self.names))), None)
+            return self.current_outputs
+        for t_new, pose, force in zip(times, poses, forces, strict=True):
+            self._step_numpy(c, float(t_new), pose, force)
         return self.current_outputs
 
     def run(self, t_end: float | None = None, output_interval: float | None = None,

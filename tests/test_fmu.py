@@ -233,8 +233,8 @@ def _library(base: BaseMotion, n_comm: int, steps: Sequence[float | None], *,
     return {n: np.array([r[i] for r in rows]) for i, n in enumerate(ALL_OUTPUTS)}
 
 
-def _outputs(sim: Simulation) -> list[float]:
-    return ([sim.current_outputs[n] for n in MODEL_OUTPUTS] + list(sim.state.platform[1])
+def _outputs(sim: Simulation, names: Sequence[str] = MODEL_OUTPUTS) -> list[float]:
+    return ([sim.current_outputs[n] for n in names] + list(sim.state.platform[1])
             + list(sim.state.platform[2]))
 
 
@@ -732,15 +732,92 @@ def test_build_fmu_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
         run_build_fmu(parser.parse_args(["build-fmu", "--out", str(tmp_path / "missing")]))
 
 
+# ------------------------------------------------------------------------ the hexapod
+HEX_LEGS = 6
+HEX_MODEL_OUTPUTS = tuple(output_names(HEX_LEGS))
+
+
+@pytest.fixture(scope="module")
+def hexapod_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """IsolatorHexapod.fmu, built by ``isolator-tmm build-fmu --model hexapod``."""
+    from isolator_tmm.cli import main
+
+    out = tmp_path_factory.mktemp("hexapod")
+    assert main(["build-fmu", "--model", "hexapod", "--out", str(out)]) == 0
+    return out / "IsolatorHexapod.fmu"
+
+
+def test_hexapod_fmu_has_six_legs_of_variables(hexapod_path: Path) -> None:
+    assert validate_fmu(str(hexapod_path)) == []
+    description = read_model_description(str(hexapod_path))
+    assert description.coSimulation.modelIdentifier == "IsolatorHexapod"
+    by_causality: dict[str, list[str]] = {}
+    for v in description.modelVariables:
+        by_causality.setdefault(v.causality, []).append(v.name)
+    forces = [f"actuator_force_{i}" for i in range(1, HEX_LEGS + 1)]
+    assert by_causality["input"] == [*BASE, *forces]
+    assert by_causality["output"] == [*HEX_MODEL_OUTPUTS, *RATES, *ACCELERATIONS]
+    assert by_causality["parameter"] == [v.name for v in description.modelVariables
+                                         if v.causality == "parameter"]
+    assert len(description.modelVariables) == 12 + 33 + 22   # the 3-UPU has 9 + 27 + 22
+
+
+def test_hexapod_fmu_matches_library(hexapod_path: Path) -> None:
+    """The hexapod FMU on an ordinary table of the paper motion and one actuator force:
+    the library's hexapod on the documented curves, to ROUNDING, on the same backend."""
+    from isolator_tmm.description import preset_model
+
+    h, n, dt = 1e-3, 12, 2e-4
+    times = np.arange(n + 1) * h
+    forces = np.zeros((n + 1, HEX_LEGS))
+    forces[:, 3] = 4.0 * np.sin(2 * np.pi * 30.0 * times)
+    poses = np.array([MOTION.pose(t) for t in times])
+    columns = {**{b: poses[:, i] for i, b in enumerate(BASE)},
+               **{f"actuator_force_{i + 1}": forces[:, i] for i in range(HEX_LEGS)}}
+    result = simulate_fmu(str(hexapod_path), stop_time=times[-1], output_interval=h,
+                          input=_table(times, columns), start_values={"dt": dt})
+    base = ReferenceCurve(times, np.vstack([poses[:1], poses[:-1]]), cubic=True)
+    force_curve = ReferenceCurve(times, np.vstack([forces[:1], forces[:-1]]), cubic=False)
+    sim = Simulation(preset_model("hexapod").with_solver(dt=dt), base, force_curve.pose)
+    rows = [_outputs(sim, HEX_MODEL_OUTPUTS)]
+    for _ in range(n):
+        for _ in range(5):
+            sim.step()
+        rows.append(_outputs(sim, HEX_MODEL_OUTPUTS))
+    names = (*HEX_MODEL_OUTPUTS, *RATES, *ACCELERATIONS)
+    lib = {name: np.array([r[i] for r in rows]) for i, name in enumerate(names)}
+    _assert_close(result, lib, names, ROUNDING)
+    assert np.ptp(result["branch4_force"]) > 1.0   # the force input arrived
+
+
 # ------------------------------------------------------------------------ documentation
-def test_documented_variable_table_is_up_to_date() -> None:
-    """The README's "Using the FMU" shows the table the modelDescription is made from:
-    regenerate with fmu_build.variables_markdown()."""
+def _modelled(description: Any) -> list[tuple[str, ...]]:
+    """(name, causality, unit, start, meaning) of every variable as the README writes it."""
+    rows = []
+    for v in description.modelVariables:
+        start = "" if v.start is None else v.start
+        if v.type == "Real" and start:
+            start = f"{float(start):g}"
+        elif v.type == "Boolean" and start:
+            start = "true" if start in ("true", "1") else "false"
+        rows.append((v.name, v.causality, v.unit or "", str(start), v.description))
+    return rows
+
+
+def test_documented_variable_table_is_up_to_date(description: Any, hexapod_path: Path
+                                                  ) -> None:
+    """The README's "Using the FMU" shows the table the modelDescription is made from
+    (regenerate with fmu_build.variables_markdown()), one row per leg variable with <i>:
+    expanded for 3 and 6 legs it is every variable of Isolator3UPU.fmu and of
+    IsolatorHexapod.fmu, in order, with unit, start and description."""
     from isolator_tmm import readme
-    from isolator_tmm.fmu_build import variables_markdown
+    from isolator_tmm.fmu_build import expand_variables_markdown, variables_markdown
 
     root = Path(__file__).resolve().parents[1]
     table = variables_markdown()
     documented = readme.section((root / "README.md").read_text(encoding="utf-8"),
                                 "fmu-variables")
     assert documented == table, "README.md's FMU variable table is out of date"
+    assert expand_variables_markdown(table, 3) == _modelled(description)
+    hexapod = read_model_description(str(hexapod_path))
+    assert expand_variables_markdown(table, HEX_LEGS) == _modelled(hexapod)
