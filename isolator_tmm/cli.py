@@ -104,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
     static.set_defaults(handler=run_static)
     _add_frequency_commands(commands, model_options)
     add_batch_command(commands)
-    add_build_fmu_command(commands)
+    add_build_fmu_command(commands, [model_options])
     return parser
 
 
