@@ -103,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="print one JSON object keyed by the output names")
     static.set_defaults(handler=run_static)
     _add_frequency_commands(commands, model_options)
-    add_batch_command(commands)
+    add_batch_command(commands, [model_options])
     add_build_fmu_command(commands, [model_options])
     return parser
 
@@ -460,16 +460,16 @@ def run_calibrate(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------ batch sweeps
-def add_batch_command(commands: argparse._SubParsersAction) -> None:
+def add_batch_command(commands: argparse._SubParsersAction,
+                      parents: Sequence[argparse.ArgumentParser]) -> None:
     """The batch subcommand: many cases of the simulate run (isolator_tmm.batch)."""
     batch = commands.add_parser(
-        "batch", help="run a parameter sweep of the simulate case on local processes",
+        "batch", parents=list(parents),
+        help="run a parameter sweep of the simulate case on local processes",
         description="Run the cartesian product of the --param values, each case the "
                     "simulate run (eq. 22 base motion from static equilibrium), on "
                     "local worker processes. Prints the peak-to-peak of the platform "
                     "motion of each case after --settle; --out writes every output's.")
-    batch.add_argument("--config", metavar="FILE.toml", type=Path,
-                       help="base model (TOML); default: the MODEL.md benchmark")
     batch.add_argument("--param", metavar="KEY=VALUES", action="append", default=[],
                        help="a swept parameter: a config key (motor.k_axial, "
                             "lower_hinge.k_rotation[0], ...) or excitation.amplitude [m] "
@@ -502,9 +502,7 @@ def run_batch_command(args: argparse.Namespace) -> int:
             axes[key.strip()] = batch.parse_values(values)
         except ValueError as exc:
             raise CliError(f"--param {key.strip()}: {exc}") from None
-    model = load_model(args.config) if args.config is not None else IsolatorModel()
-    if args.t_end is not None:
-        model = model.with_solver(t_end=args.t_end)
+    model = model_from_args(args)
     t_end = model.solver.t_end
     settle = 0.5 * t_end if args.settle is None else args.settle
     if settle >= t_end:
