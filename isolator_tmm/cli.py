@@ -160,8 +160,8 @@ def _add_frequency_commands(commands: argparse._SubParsersAction,
         help="frequency response of one output to one base pose input",
         description="Frequency response of the linearised isolator: complex amplitude of "
                     "one output per unit amplitude of one base pose coordinate. Prints "
-                    "its peak, half-power band and, for a translation to the same "
-                    "translation, the isolation band (transmissibility < 1).")
+                    "its peak, half-power band and, for a base coordinate to the same "
+                    "platform coordinate, the isolation band (transmissibility < 1).")
     frf.add_argument("--input", default="base_z", choices=BASE_AXES,
                      help="base pose coordinate driven (default base_z)")
     frf.add_argument("--output", default="platform_z", metavar="NAME",

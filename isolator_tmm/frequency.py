@@ -7,9 +7,9 @@ One result type, :class:`FrequencyResponse`, in the manner of python-control's
 Each entry is the complex amplitude of an output per unit amplitude of one base pose
 coordinate, computed by :func:`isolator_tmm.linear.harmonic_response` at s = 2 pi i f.
 
-For a translation to the same translation (``base_x -> platform_x`` ...) the entry is the
-transmissibility: the platform's absolute motion per base motion, which is also the ratio
-of their accelerations.
+For a base coordinate to the same platform coordinate (``base_x -> platform_x``, ``base_rx
+-> platform_rx`` ...) the entry is the transmissibility: the platform's absolute motion
+per base motion, which is also the ratio of their accelerations.
 """
 
 from __future__ import annotations
@@ -40,9 +40,10 @@ INPUTS: tuple[str, ...] = tuple(BASE_INPUTS)
 INPUT_UNITS = {"base_x": "m", "base_y": "m", "base_z": "m",
                "base_rx": "rad", "base_ry": "rad", "base_rz": "rad"}
 
-# the transmissibilities: a base translation and the platform translation along it
-TRANSMISSIBILITY_PAIRS = {"base_x": "platform_x", "base_y": "platform_y",
-                          "base_z": "platform_z"}
+# the transmissibilities: a base translation (rotation) and the platform translation
+# (rotation) along (about) the same axis
+TRANSMISSIBILITY_PAIRS = {f"base_{a}": f"platform_{a}" for a in ("x", "y", "z", "rx", "ry",
+                                                                  "rz")}
 
 
 @dataclass(frozen=True)
@@ -164,15 +165,15 @@ class FrequencyResponse:
         return half_power_band_of(self.frequencies_hz, np.abs(self.entry(output, input)))
 
     def isolation_band(self, input: str = "base_z") -> tuple[tuple[float, float], ...]:
-        """Frequency intervals (Hz) where the transmissibility of a base translation is < 1.
+        """Frequency intervals (Hz) where the transmissibility of a base coordinate is < 1.
 
-        The transmissibility is ``platform_x / base_x`` (or y, z). Crossings of 1 are
+        The transmissibility is ``platform_x / base_x`` (or y, z, rx, ry, rz). Crossings of 1 are
         interpolated linearly; an interval that reaches the edge of the frequency range
         ends (or starts) there. The first interval above the resonance is where isolation
         sets in (sqrt(2) f_n for a single damped oscillator).
         """
         if input not in TRANSMISSIBILITY_PAIRS:
-            raise ValueError(f"isolation band: input must be a base translation "
+            raise ValueError(f"isolation band: input must be a base coordinate "
                              f"({', '.join(TRANSMISSIBILITY_PAIRS)}), got '{input}'")
         magnitude = np.abs(self.entry(TRANSMISSIBILITY_PAIRS[input], input))
         return intervals_below(self.frequencies_hz, magnitude, 1.0)

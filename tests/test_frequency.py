@@ -134,8 +134,19 @@ def test_isolation_sets_in_where_the_global_transmissibility_falls_to_one(
     assert frf.isolation_onset_hz(input) == pytest.approx(onset, rel=1e-4)
     bands = frf.isolation_band(input)
     assert bands[-1] == (pytest.approx(onset, rel=1e-4), 60.0)
-    with pytest.raises(ValueError, match="base translation"):
-        frf.isolation_band("base_rx")
+    with pytest.raises(ValueError, match="base coordinate"):
+        frf.isolation_band("base_w")
+
+
+def test_rotational_isolation_of_the_hexapod_matches_its_global_model() -> None:
+    model = preset_model("hexapod")
+    reference = gl.linearise(build_layout(model))
+    frf = frequency_response(model, frequency_grid(1.0, 100.0, 400))
+    for axis in ("rx", "rz"):
+        inp, out = f"base_{axis}", f"platform_{axis}"
+        onset = brentq(lambda f, o=out, i=inp: abs(_reference_entry(reference, o, i, f)) - 1.0,
+                       frf.peak(out, inp).frequency_hz, 100.0, xtol=1e-9)
+        assert frf.isolation_onset_hz(inp) == pytest.approx(onset, rel=1e-3)
 
 
 # ------------------------------------------------- read-offs on a closed form
