@@ -1,14 +1,18 @@
-"""Cost of one MS-DT-TMM step on both backends, and of a whole 10 s simulate process.
+"""Cost of one MS-DT-TMM step on both backends, of a whole 10 s simulate process, and Exudyn.
 
     python benchmarks/bench_step.py [--steps 5000] [--numpy-steps 200] [--repeat 3]
-                                    [--t-end 10] [--cold]
+                                    [--t-end 10] [--exudyn-t-end 1] [--cold]
 
-Prints, for the paper's case at dt = 1e-4 s: microseconds per step of the numba and numpy
+Prints, for the paper's case at dt = 1e-4 s, measured in one run (the machine is shared,
+so only figures of one run compare): microseconds per step of the numba and numpy
 backends side by side, the floating-point operations of one compiled step (counted by
 running the kernel's own Python source on counting numbers, see :func:`count_flops`), the
-resulting GFLOP/s, and the wall time of a whole ``isolator-tmm simulate --t-end 10``
-process with a warm numba cache (``python -m isolator_tmm`` where the console script is
-not installed). ``--cold`` also times a first-ever start with an empty cache.
+resulting GFLOP/s, the wall time of a whole ``isolator-tmm simulate --t-end 10 --out
+x.csv`` process with a warm numba cache (``python -m isolator_tmm`` where the console
+script is not installed) split into start-up and stepping, and, where Exudyn is installed,
+Exudyn's wall time for ``--exudyn-t-end`` simulated seconds of the same model against the
+compiled DT-TMM's (in process, cache warm). ``--cold`` also times a first-ever start with
+an empty cache.
 """
 
 from __future__ import annotations
@@ -127,10 +131,35 @@ def us_per_step(backend: str, steps: int, repeat: int) -> float:
     return best / steps * 1e6
 
 
-def command(t_end: float) -> list[str]:
+def command(t_end: float, out: Path) -> list[str]:
     script = shutil.which("isolator-tmm")
     head = [script] if script else [sys.executable, "-m", "isolator_tmm"]
-    return [*head, "simulate", "--t-end", f"{t_end:g}"]
+    return [*head, "simulate", "--t-end", f"{t_end:g}", "--out", str(out)]
+
+
+def exudyn_ratio(t_end: float, repeat: int) -> tuple[float, float] | None:
+    """(Exudyn s, compiled DT-TMM s) of wall time for t_end simulated s of the paper's case,
+    best of ``repeat``, or None without Exudyn. Both include building the model and the
+    static start; the DT-TMM's numba cache is warm."""
+    try:
+        from isolator_tmm.validation.exudyn_model import simulate_exudyn
+    except ImportError:
+        return None
+    from isolator_tmm.excitation import paper_base_motion
+    from isolator_tmm.layout import three_upu_layout
+    from isolator_tmm.simulation import simulate
+
+    model = IsolatorModel().with_solver(dt=1e-4, t_end=t_end)
+    t_exu = t_tmm = math.inf
+    for _ in range(repeat):
+        start = time.perf_counter()
+        simulate_exudyn(three_upu_layout(model), paper_base_motion(), t_end=t_end, dt=1e-4,
+                        output_interval=1e-3)
+        t_exu = min(t_exu, time.perf_counter() - start)
+        start = time.perf_counter()
+        simulate(model)
+        t_tmm = min(t_tmm, time.perf_counter() - start)
+    return t_exu, t_tmm
 
 
 def wall(argv: list[str], env: dict[str, str]) -> float:
@@ -145,6 +174,8 @@ def main() -> None:
     parser.add_argument("--numpy-steps", type=int, default=200, help="numpy steps per timing")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--t-end", type=float, default=10.0, help="simulated s of the process")
+    parser.add_argument("--exudyn-t-end", type=float, default=1.0,
+                        help="simulated s for the Exudyn comparison (0: skip)")
     parser.add_argument("--cold", action="store_true",
                         help="also time a start with an empty numba cache")
     args = parser.parse_args()
@@ -164,22 +195,50 @@ def main() -> None:
     print(f"numba: {flops / (t_numba * 1e-6) / 1e9:.2f} GFLOP/s")
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    argv = command(args.t_end)
-    wall(argv, env)                           # warm the cache
-    warm = min(wall(argv, env) for _ in range(args.repeat))
-    start_up = min(wall(command(1e-4), env) for _ in range(args.repeat))
-    imports = min(wall([sys.executable, "-c", "import isolator_tmm.cli, "
-                        "isolator_tmm.simulation, isolator_tmm.kernel"], env)
-                  for _ in range(args.repeat))
-    print(f"'{' '.join(Path(a).name if i == 0 else a for i, a in enumerate(argv))}': "
-          f"{warm:.2f} s wall, warm cache "
-          f"({args.t_end / 1e-4:.0f} steps; {args.t_end / warm:.1f} simulated s per s)")
-    print(f"  start-up (same command, one step): {start_up:.2f} s, of which imports "
-          f"{imports:.2f} s")
-    if args.cold:
-        with tempfile.TemporaryDirectory() as cache:
-            cold = wall(command(1e-4), {**env, "NUMBA_CACHE_DIR": cache})
-        print(f"  start-up with an empty numba cache (compiles): {cold:.1f} s")
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "x.csv"
+        argv = command(args.t_end, out)
+        wall(argv, env)                           # warm the cache
+        warm = min(wall(argv, env) for _ in range(args.repeat))
+        start_up = min(wall(command(1e-4, out), env) for _ in range(args.repeat))
+        imports = min(wall([sys.executable, "-c", "import isolator_tmm.cli, "
+                            "isolator_tmm.simulation, isolator_tmm.kernel"], env)
+                      for _ in range(args.repeat))
+        (Path(tmp) / "floor_mod.py").write_text(_NUMBA_FLOOR)
+        floor = [sys.executable, "-c", "import floor_mod; floor_mod.f(1.0)"]
+        wall(floor, {**env, "PYTHONPATH": tmp})   # compile into the cache
+        numba_floor = min(wall(floor, {**env, "PYTHONPATH": tmp}) for _ in range(args.repeat))
+        shown = ' '.join(Path(a).name if i == 0 else a for i, a in enumerate(argv[:-1]))
+        print(f"'{shown} x.csv': {warm:.2f} s wall, warm cache "
+              f"({args.t_end / 1e-4:.0f} steps; {args.t_end / warm:.1f} simulated s per s)")
+        print(f"  start-up (same command, one step): {start_up:.2f} s, of which imports "
+              f"{imports:.2f} s; stepping {warm - start_up:.2f} s")
+        print(f"  floor of any process that calls one cached numba function: "
+              f"{numba_floor:.2f} s")
+        if args.cold:
+            with tempfile.TemporaryDirectory() as cache:
+                cold = wall(command(1e-4, out), {**env, "NUMBA_CACHE_DIR": cache})
+            print(f"  start-up with an empty numba cache (compiles): {cold:.1f} s")
+    if args.exudyn_t_end > 0:
+        times = exudyn_ratio(args.exudyn_t_end, args.repeat)
+        if times is None:
+            print("exudyn not installed: no comparison")
+        else:
+            t_exu, t_tmm = times
+            print(f"{args.exudyn_t_end:g} simulated s: Exudyn {t_exu:.2f} s, DT-TMM (numba, "
+                  f"in process) {t_tmm:.3f} s: {t_exu / t_tmm:.1f}x")
+
+
+# a module with one cached njit function: a process importing it and calling f is what
+# numba costs before any work (numba's import, its target set-up on the first call, which
+# imports scipy.linalg for BLAS, and one cache load)
+_NUMBA_FLOOR = """from numba import njit
+
+
+@njit(cache=True)
+def f(x):
+    return x + 1.0
+"""
 
 
 if __name__ == "__main__":
