@@ -35,7 +35,7 @@ class AssemblyData:
     motor_hinges: Array       # (n,) int, the hinge giving each branch's stroke and force
     base_points: Array        # (n, 3) branch bottoms in base axes
     hinge_frames: Array       # (H, 3, 3)
-    hinge_stiffness: Array    # (H, 6)
+    hinge_stiffness: Array    # (H, 6) diagonals (what the compiled kernel reads)
     hinge_damping: Array      # (H, 6)
     hinge_actuator: Array     # (H,) int, -1 for none
     body_mass: Array          # (B,)
@@ -49,6 +49,22 @@ class AssemblyData:
     platform_l_ic: Array
     platform_com0: Array
     gravity: Array
+    # full laws (H, 6, 6): equal to diag(hinge_stiffness) etc. for uncoupled hinges
+    hinge_stiffness_matrix: Array
+    hinge_damping_matrix: Array
+    hinge_coupled: Array      # (H,) bool: the law has off-diagonal terms
+
+    @property
+    def all_diagonal(self) -> bool:
+        """True when every hinge law is uncoupled (the compiled kernel takes only those)."""
+        return not bool(np.any(self.hinge_coupled))
+
+    def hinge_law(self, h: int) -> tuple[Array, Array]:
+        """Stiffness and damping of hinge h as hinge_linearisation takes them: the (6,)
+        diagonals of an uncoupled hinge (the numbers of the diagonal path), else (6, 6)."""
+        if self.hinge_coupled[h]:
+            return self.hinge_stiffness_matrix[h], self.hinge_damping_matrix[h]
+        return self.hinge_stiffness[h], self.hinge_damping[h]
 
     @property
     def branch_points(self) -> list[int]:
@@ -80,6 +96,11 @@ def assembly_data(layout: Layout) -> AssemblyData:
         b0 += len(br.bodies)
     tops = np.array([br.hinges[-1].position for br in layout.branches])
     p = layout.platform
+    k_full = np.array([_law(h.stiffness) for h in hinges]).reshape(-1, 6, 6)
+    c_full = np.array([_law(h.damping) for h in hinges]).reshape(-1, 6, 6)
+    eye = np.eye(6, dtype=bool)
+    coupled = np.array([bool(np.any(k[~eye] != 0.0) or np.any(c[~eye] != 0.0))
+                        for k, c in zip(k_full, c_full, strict=True)], dtype=bool)
     return AssemblyData(
         n_branches=len(layout.branches),
         branch_hinges=tuple(branch_hinges),
@@ -87,8 +108,8 @@ def assembly_data(layout: Layout) -> AssemblyData:
         motor_hinges=np.array(motors, dtype=int),
         base_points=np.array([br.hinges[0].position for br in layout.branches]),
         hinge_frames=np.array([h.frame for h in hinges]),
-        hinge_stiffness=np.array([h.stiffness for h in hinges], dtype=float),
-        hinge_damping=np.array([h.damping for h in hinges], dtype=float),
+        hinge_stiffness=np.diagonal(k_full, axis1=1, axis2=2).copy(),
+        hinge_damping=np.diagonal(c_full, axis1=1, axis2=2).copy(),
         hinge_actuator=np.array([h.actuator for h in hinges], dtype=int),
         body_mass=np.array([b.mass for b in bodies]).reshape(-1),
         body_inertia=np.array([b.inertia for b in bodies]).reshape(-1, 3, 3),
@@ -101,7 +122,16 @@ def assembly_data(layout: Layout) -> AssemblyData:
         platform_l_ic=p.com - tops[0],
         platform_com0=p.com,
         gravity=np.asarray(layout.gravity, dtype=float),
+        hinge_stiffness_matrix=k_full,
+        hinge_damping_matrix=c_full,
+        hinge_coupled=coupled,
     )
+
+
+def _law(values: Array) -> Array:
+    """A hinge's stiffness or damping as a (6, 6) matrix: (6,) diagonals or (6, 6)."""
+    v = np.asarray(values, dtype=float)
+    return np.diag(v) if v.ndim == 1 else v.copy()
 
 
 @dataclass
@@ -169,9 +199,13 @@ def solve_boundary(matrix: Array, rhs: Array, with_condition: bool = False
 
 
 def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: float,
-             base_pose: Array, actuator_forces: Array, with_condition: bool = False
-             ) -> PassResult:
-    """One linearise - multiply - solve - recover pass of MS-DT-TMM."""
+             base_pose: Array, actuator_forces: Array, with_condition: bool = False,
+             platform_wrench: Array | None = None) -> PassResult:
+    """One linearise - multiply - solve - recover pass of MS-DT-TMM.
+
+    platform_wrench : (6,) optional external load on the platform, a dead load in
+        inertial axes: force (N) at its centre of mass, then moment (N m).
+    """
     n = data.n_branches
     bottom_poses = el.base_output_poses(base_pose, data.base_points)
     theta_base = base_pose[3:]
@@ -191,7 +225,7 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
             z_est = est.states[j, 2 * k].copy()
             z_est[3:6] = theta_in
             lin = el.hinge_linearisation(
-                data.hinge_frames[h], data.hinge_stiffness[h], data.hinge_damping[h], a1,
+                data.hinge_frames[h], *data.hinge_law(h), a1,
                 hist.hinge_h[h], z_est, est.hinge_d[h], est.hinge_phi[h],
                 float(actuator_forces[act]) if act >= 0 else 0.0)
             hinge_lin[h] = lin
@@ -219,6 +253,12 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
     plin = el.body_linearisation(
         data.platform_mass, data.platform_inertia, data.gravity, a0, a1, hist.platform_b,
         hist.platform_h, est.platform_theta)
+    if platform_wrench is not None:
+        # the load joins gravity on the force side and the inertial terms on the moment
+        # side of the platform's Newton-Euler rows (elements.platform_equations)
+        w = np.asarray(platform_wrench, dtype=float)
+        plin = plin._replace(linear_rhs=plin.linear_rhs + w[:3],
+                             inertial_rhs=plin.inertial_rhs - w[3:])
     top_est = np.array([est.states[j, data.branch_points[j] - 1] for j in range(n)])
     top_est[:, 3:6] = est.platform_theta
     rows, rhs = el.platform_equations(plin, data.platform_l_inputs, data.platform_l_ic,

@@ -100,6 +100,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Static equilibrium under gravity with the base at its reference pose.")
     static.add_argument("--json", action="store_true",
                         help="print one JSON object keyed by the output names")
+    static.add_argument("--stiffness", action="store_true",
+                        help="also print the platform's 6 x 6 static stiffness about "
+                             "--point (JSON key 'stiffness', rows)")
+    static.add_argument("--point", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                        default=None,
+                        help="reference point of --stiffness, m (default: the "
+                             "platform's centre of mass at equilibrium)")
     static.set_defaults(handler=run_static)
     _add_frequency_commands(commands, model_options)
     add_build_fmu_command(commands)
@@ -516,16 +523,44 @@ def run_static(args: argparse.Namespace) -> int:
     model = model_from_args(args)
     from .simulation import SimulationError, static_equilibrium
 
+    if args.point is not None and not args.stiffness:
+        raise CliError("--point needs --stiffness")
+    if args.point is not None and not all(math.isfinite(v) for v in args.point):
+        raise CliError(f"--point {args.point}: need three finite numbers (m)")
+    stiffness = None
     try:
         values = static_equilibrium(model)
-    except SimulationError as exc:
+        if args.stiffness:
+            from .stiffness import static_stiffness
+
+            stiffness = static_stiffness(model, args.point)
+    except (SimulationError, np.linalg.LinAlgError) as exc:
         raise CliError(f"static equilibrium failed: {exc}", EXIT_SOLVER) from None
     names = output_names(model.branch_count)
     if args.json:
-        print(json.dumps({n: float(values[n]) for n in names}, indent=2))
+        record: dict[str, object] = {n: float(values[n]) for n in names}
+        if stiffness is not None:
+            record["stiffness"] = stiffness.tolist()
+        print(json.dumps(record, indent=2))
     else:
         print(static_table(values, names, model))
+        if stiffness is not None:
+            print()
+            print(stiffness_table(stiffness, args.point))
     return 0
+
+
+def stiffness_table(k: np.ndarray, point: Sequence[float] | None) -> str:
+    """The 6 x 6 static stiffness as a table, rows and columns x y z rx ry rz."""
+    where = ("the platform's centre of mass" if point is None else
+             "point (" + ", ".join(f"{v:g}" for v in point) + ") m")
+    axes = ("x", "y", "z", "rx", "ry", "rz")
+    lines = [f"static stiffness about {where}: force (N), moment (N m) per "
+             "translation (m), rotation (rad)",
+             " " * 4 + "".join(f"{a:>14}" for a in axes)]
+    for a, row in zip(axes, k, strict=True):
+        lines.append(f"{a:<4}" + "".join(f"{v:>14.6g}" for v in row))
+    return "\n".join(lines)
 
 
 def _check_output_path(option: str, path: Path) -> None:

@@ -78,13 +78,35 @@ class HingeLinearisation(NamedTuple):
     x_est: Array      # (9,) theta_I*, m_I*, q_I*
 
 
+def hinge_compliance(stiffness: Array, damping: Array, a1: complex) -> Array:
+    """S = (K + a1 C)^-1 of a hinge law: (6,) for uncoupled springs, else (6, 6).
+
+    stiffness, damping : (6,) diagonals or (6, 6) matrices in the local frame, rows and
+    columns translation x, y, z then rotation x, y, z (N/m, N/rad, N m/m, N m/rad and
+    N s/m, ... for damping). a1 : Newmark velocity coefficient, 1/s. Returns S in m/N,
+    rad/(N m) and their mixed units.
+    """
+    if stiffness.ndim == 1:
+        # kept elementwise so that uncoupled hinges give the same numbers as before
+        return 1.0 / (stiffness + a1 * damping)
+    return np.linalg.inv(stiffness + a1 * damping)
+
+
+def _comply(compliance: Array, value: Array) -> Array:
+    """S value for a diagonal (6,) or full (6, 6) compliance; value (6,) or (6, m)."""
+    if compliance.ndim == 1:
+        return compliance[:, None] * value if value.ndim == 2 else compliance * value
+    return compliance @ value
+
+
 def hinge_linearisation(frame0: Array, stiffness: Array, damping: Array, a1: complex,
                         history_h: Array, z_in: Array, d: Array, phi: Array,
                         actuator_force: float = 0.0) -> HingeLinearisation:
     """Linearise a spatial spring-damper hinge (paper eq. 2-6 and 12-13, METHOD.md).
 
-    The hinge law, in the mid frame F = A_I R0 exp(phi/2) with d = F^T (r_O - r_I):
-    K d + C d_dot + f_a e_z = -F^T q and K' phi + C' phi_dot = -F^T m_mid, with
+    The hinge law, in the mid frame F = A_I R0 exp(phi/2) with d = F^T (r_O - r_I) and
+    y = (d, phi): K y + C y_dot + f_a e_z = -(F^T q, F^T m_mid) (for uncoupled springs
+    K d + C d_dot + f_a e_z = -F^T q and K' phi + C' phi_dot = -F^T m_mid), with
     m_mid = m_I - (F d / 2) x q the moment at the hinge midpoint, d_dot = a1 d + h_d,
     phi_dot = a1 phi + h_phi (Newmark on the hinge's own local variables). Massless:
     q_O = q_I, m_O = m_I - (F d) x q, r_O = r_I + F d, A_O = A_I R0 exp(phi) R0^T.
@@ -93,7 +115,8 @@ def hinge_linearisation(frame0: Array, stiffness: Array, damping: Array, a1: com
     ----------
     frame0 : (3, 3) hinge frame R0, columns x_l, y_l, z_l in the input body's axes.
     stiffness, damping : (6,) k (N/m, N m/rad), c (N s/m, N m s/rad), local frame,
-        translation then rotation. An elastic hinge is one with zero damping.
+        translation then rotation; or (6, 6) matrices K, C of a coupled law (symmetric,
+        K + a1 C invertible). An elastic hinge is one with zero damping.
     a1 : Newmark velocity coefficient gamma/(beta dt), 1/s; 0 for statics, i w for
         the frequency domain.
     history_h : (6,) Newmark velocity history of (d, phi).
@@ -101,10 +124,13 @@ def hinge_linearisation(frame0: Array, stiffness: Array, damping: Array, a1: com
     d, phi : (3,) estimates of the local relative translation (m) and rotation (rad).
     actuator_force : N along z_l, tension positive.
     """
-    s_t = 1.0 / (stiffness[:3] + a1 * damping[:3])
-    s_r = 1.0 / (stiffness[3:] + a1 * damping[3:])
-    o_t = damping[:3] * history_h[:3] + np.array([0.0, 0.0, actuator_force])
-    o_r = damping[3:] * history_h[3:]
+    compliance = hinge_compliance(stiffness, damping, a1)
+    actuator = np.array([0.0, 0.0, actuator_force, 0.0, 0.0, 0.0])
+    if stiffness.ndim == 1:
+        offset = damping * history_h + actuator
+    else:
+        offset = damping @ history_h + actuator
+    dtype = np.result_type(compliance, z_in)
     theta_in, m_in, q = z_in[TH].real, z_in[M], z_in[Q]
     a_in = rotation_matrix(theta_in)
     h_in = angular_velocity_matrix(theta_in)
@@ -118,22 +144,25 @@ def hinge_linearisation(frame0: Array, stiffness: Array, damping: Array, a1: com
     # rotation of the mid frame: d omega_F = H_I d theta_I + p_phi d phi
     p_phi = 0.5 * frame @ right_jacobian_so3(0.5 * phi)
     sk_q, sk_dr, sk_mm = skew(q), skew(stretch), skew(m_mid)
-    # residuals of the hinge law at the estimate
-    g = np.concatenate([d + s_t * (ft @ q + o_t), phi + s_r * (ft @ m_mid + o_r)])
+    # the local load w = (F^T q, F^T m_mid) and its derivatives by y = (d, phi) and by
+    # x = (theta_I, m_I, q_I); the hinge law is g = y + S (w + o) = 0
+    load = np.concatenate([ft @ q, ft @ m_mid])
     # d(m_mid)/d(omega_F) through the turning stretch, and through d
     mm_w = -0.5 * sk_q @ sk_dr
     mm_d = 0.5 * sk_q @ frame
-    g_y = np.zeros((6, 6), dtype=s_t.dtype)
-    g_y[:3, :3] = np.eye(3)
-    g_y[:3, 3:] = s_t[:, None] * (ft @ sk_q @ p_phi)
-    g_y[3:, :3] = s_r[:, None] * (ft @ mm_d)
-    g_y[3:, 3:] = np.eye(3) + s_r[:, None] * (ft @ (mm_w + sk_mm) @ p_phi)
-    g_x = np.zeros((6, 9), dtype=s_t.dtype)
-    g_x[:3, 0:3] = s_t[:, None] * (ft @ sk_q @ h_in)
-    g_x[:3, 6:9] = s_t[:, None] * ft
-    g_x[3:, 0:3] = s_r[:, None] * (ft @ (mm_w + sk_mm) @ h_in)
-    g_x[3:, 3:6] = s_r[:, None] * ft
-    g_x[3:, 6:9] = s_r[:, None] * (ft @ (-0.5 * sk_dr))
+    w_y = np.zeros((6, 6), dtype=dtype)
+    w_y[:3, 3:] = ft @ sk_q @ p_phi
+    w_y[3:, :3] = ft @ mm_d
+    w_y[3:, 3:] = ft @ (mm_w + sk_mm) @ p_phi
+    w_x = np.zeros((6, 9), dtype=dtype)
+    w_x[:3, 0:3] = ft @ sk_q @ h_in
+    w_x[:3, 6:9] = ft
+    w_x[3:, 0:3] = ft @ (mm_w + sk_mm) @ h_in
+    w_x[3:, 3:6] = ft
+    w_x[3:, 6:9] = ft @ (-0.5 * sk_dr)
+    g = np.concatenate([d, phi]) + _comply(compliance, load + offset)
+    g_y = np.eye(6, dtype=dtype) + _comply(compliance, w_y)
+    g_x = _comply(compliance, w_x)
     g_y_inv = np.linalg.inv(g_y)
     y0 = -g_y_inv @ g
     y_x = -g_y_inv @ g_x
@@ -142,8 +171,8 @@ def hinge_linearisation(frame0: Array, stiffness: Array, damping: Array, a1: com
     h_o_inv = np.linalg.inv(angular_velocity_matrix(theta_out))
     w_theta = h_o_inv @ h_in
     w_phi = h_o_inv @ a_out @ frame0 @ right_jacobian_so3(phi)
-    h_x = np.zeros((12, 9), dtype=s_t.dtype)           # rows r, theta, m, q of z_O
-    h_y = np.zeros((12, 6), dtype=s_t.dtype)
+    h_x = np.zeros((12, 9), dtype=dtype)           # rows r, theta, m, q of z_O
+    h_y = np.zeros((12, 6), dtype=dtype)
     h_x[0:3, 0:3] = dr_w @ h_in
     h_y[0:3, 0:3] = frame
     h_y[0:3, 3:6] = dr_w @ p_phi
@@ -156,7 +185,7 @@ def hinge_linearisation(frame0: Array, stiffness: Array, damping: Array, a1: com
     h_y[6:9, 3:6] = sk_q @ dr_w @ p_phi
     h_x[9:12, 6:9] = np.eye(3)
     jac = h_x + h_y @ y_x                              # (12, 9) w.r.t. theta, m, q
-    u = np.zeros((13, 13), dtype=s_t.dtype)
+    u = np.zeros((13, 13), dtype=dtype)
     u[R, R] = np.eye(3)
     u[:12, 3:12] = jac
     u[12, 12] = 1.0

@@ -99,7 +99,7 @@ def harmonic_system(eq: Equilibrium, s: complex) -> HarmonicSystem:
         for k, h in enumerate(d.branch_hinges[j]):
             hh = _at_rest_history(st.hinge_u[h], a0, a1)[1]
             lin = el.hinge_linearisation(
-                d.hinge_frames[h], d.hinge_stiffness[h], d.hinge_damping[h], a1, hh,
+                d.hinge_frames[h], *d.hinge_law(h), a1, hh,
                 st.states[j, 2 * k], st.hinge_u[h, :3], st.hinge_u[h, 3:],
                 float(eq.actuator_forces[d.hinge_actuator[h]]) if d.hinge_actuator[h] >= 0
                 else 0.0)
@@ -157,9 +157,14 @@ def harmonic_response(eq: Equilibrium, s: complex) -> CArray:
                 if h == d.motor_hinges[j]:
                     dy = sysm.hinges[h].y_x @ z[3:12]
                     stroke = dy[2]
-                    kz, cz = d.hinge_stiffness[h, 2], d.hinge_damping[h, 2]
                     strokes.append(stroke)
-                    forces.append((kz + s * cz) * stroke)
+                    if d.hinge_coupled[h]:
+                        # a coupled law's axial force sees every deformation component
+                        law = d.hinge_stiffness_matrix[h, 2] + s * d.hinge_damping_matrix[h, 2]
+                        forces.append(law @ dy)
+                    else:
+                        kz, cz = d.hinge_stiffness[h, 2], d.hinge_damping[h, 2]
+                        forces.append((kz + s * cz) * stroke)
             z = u @ z
         if j == 0:
             top1 = z

@@ -109,23 +109,37 @@ def model_actuator_forces(model: IsolatorModel, n_branches: int) -> Array:
 
 
 def _check_solvable(data: AssemblyData, a1: float, static: bool) -> None:
-    eff = data.hinge_stiffness + (0.0 if static else a1) * data.hinge_damping
-    bad = np.argwhere(eff <= 0.0)
+    need = "stiffness" if static else "stiffness or damping"
+    rate = 0.0 if static else a1
+    eff = data.hinge_stiffness + rate * data.hinge_damping
+    uncoupled = ~data.hinge_coupled
+    bad = np.argwhere((eff <= 0.0) & uncoupled[:, None])
     if bad.size:
         h, axis = bad[0]
         what = ("x", "y", "z", "rx", "ry", "rz")[axis]
-        need = "stiffness" if static else "stiffness or damping"
         raise SimulationError(
             f"hinge {h} direction {what}: zero {need}; a free direction needs a joint "
             f"element that the transfer matrix method here does not model")
+    for h in np.flatnonzero(data.hinge_coupled):
+        law = data.hinge_stiffness_matrix[h] + rate * data.hinge_damping_matrix[h]
+        # a coupled law needs K + a1 C positive definite: every combined motion resisted
+        smallest = float(np.linalg.eigvalsh(0.5 * (law + law.T)).min())
+        if smallest <= 1e-14 * float(np.abs(law).max(initial=0.0)):
+            raise SimulationError(
+                f"hinge {h}: its 6 x 6 {need} matrix is singular (smallest eigenvalue "
+                f"{smallest:.3g}); a free combination of directions needs a joint element "
+                f"that the transfer matrix method here does not model")
 
 
 def solve_static(data: AssemblyData, base_pose: Array, actuator_forces: Array,
-                 tolerance: float = 1e-13, max_passes: int = 100) -> PassResult:
+                 tolerance: float = 1e-13, max_passes: int = 100,
+                 platform_wrench: Array | None = None) -> PassResult:
     """Static equilibrium: the pass with a0 = a1 = 0 and no history, iterated.
 
     Iterates until the linearisation point stops moving (max change in angles in rad
-    and deformations in m below ``tolerance``).
+    and deformations in m below ``tolerance``). platform_wrench: (6,) optional external
+    dead load on the platform, inertial axes: force (N) at its centre of mass, moment
+    (N m).
     """
     _check_solvable(data, 0.0, static=True)
     n = data.n_branches
@@ -137,7 +151,8 @@ def solve_static(data: AssemblyData, base_pose: Array, actuator_forces: Array,
     zero6 = np.zeros((nb, 6))
     hist = History(zero6, zero6, np.zeros((nh, 6)), np.zeros(6), np.zeros(6))
     for _ in range(max_passes):
-        res = run_pass(data, est, hist, 0.0, 0.0, base_pose, actuator_forces)
+        res = run_pass(data, est, hist, 0.0, 0.0, base_pose, actuator_forces,
+                       platform_wrench=platform_wrench)
         new = _estimate_from(res)
         change = max(np.max(np.abs(new.body_theta - est.body_theta), initial=0.0),
                      np.max(np.abs(new.hinge_d - est.hinge_d)),
@@ -164,10 +179,15 @@ def outputs_of(data: AssemblyData, res: PassResult, hinge_v: Array,
     motors = list(data.motor_hinges)
     values += [res.hinge_u[h, 2] for h in motors]
     for h in motors:
-        k, c = data.hinge_stiffness[h, 2], data.hinge_damping[h, 2]
         act = data.hinge_actuator[h]
         f_act = float(actuator_forces[act]) if act >= 0 else 0.0
-        values.append(k * res.hinge_u[h, 2] + c * hinge_v[h, 2] + f_act)
+        if data.hinge_coupled[h]:
+            # the axial row of a coupled law sees every deformation component
+            values.append(data.hinge_stiffness_matrix[h, 2] @ res.hinge_u[h]
+                          + data.hinge_damping_matrix[h, 2] @ hinge_v[h] + f_act)
+        else:
+            k, c = data.hinge_stiffness[h, 2], data.hinge_damping[h, 2]
+            values.append(k * res.hinge_u[h, 2] + c * hinge_v[h, 2] + f_act)
     values += list(-res.bottom_loads[:, 3:].sum(axis=0))
     return dict(zip(output_names(n), (float(v) for v in values), strict=True))
 
@@ -183,7 +203,7 @@ class Simulation:
         model's constant ``motor.actuator_force``.
     layout : the bodies and hinges; default the 3-UPU built from ``model``.
     backend : "numba" (compiled kernel) or "numpy" (the reference); default numba where
-        it imports.
+        it imports and every hinge law is uncoupled (diagonal), else numpy.
     """
 
     def __init__(self, model: IsolatorModel, base: BaseMotion | None = None,
@@ -199,9 +219,18 @@ class Simulation:
             self._constant_forces = model_actuator_forces(model, self.data.n_branches)
             actuator = constant_forces(self._constant_forces)
         self.actuator = actuator
-        self.backend = default_backend() if backend is None else backend
+        if backend is None:
+            # the compiled kernel takes uncoupled hinge laws only
+            backend = default_backend() if self.data.all_diagonal else "numpy"
+        self.backend = backend
         if self.backend not in BACKENDS:
             raise ValueError(f"backend = {backend!r}: must be one of {', '.join(BACKENDS)}")
+        if self.backend == "numba" and not self.data.all_diagonal:
+            coupled = [self.layout.hinges[h].name for h in np.flatnonzero(self.data.hinge_coupled)]
+            raise ValueError(
+                f"backend 'numba' takes uncoupled (diagonal) hinge laws only; hinge "
+                f"{coupled[0]} has a coupled 6 x 6 law: use backend='numpy' (the default "
+                f"for such a model)")
         self._kernel = None
         if self.backend == "numba":
             kernel = _load_kernel()
@@ -283,7 +312,8 @@ class Simulation:
     def energy(self) -> dict[str, float]:
         """Kinetic, elastic and gravitational energy of the current state, J.
 
-        Elastic energy is 1/2 d^T K d + 1/2 phi^T K' phi over all hinges; gravity's
+        Elastic energy is 1/2 y^T K y over all hinges, y = (d, phi) (1/2 d^T K d +
+        1/2 phi^T K' phi for uncoupled hinges); gravity's
         potential is -m g . r_C over the free bodies.
         """
         d = self.data
@@ -300,7 +330,11 @@ class Simulation:
                 att @ inertia_ref @ att.T) @ omega
             gravity -= mass * d.gravity @ u[:3]
         deformation = self.state.hinge[:, 0]
-        elastic = 0.5 * float(np.sum(d.hinge_stiffness * deformation**2))
+        if d.all_diagonal:
+            elastic = 0.5 * float(np.sum(d.hinge_stiffness * deformation**2))
+        else:
+            elastic = 0.5 * float(np.einsum("hi,hij,hj->", deformation,
+                                            d.hinge_stiffness_matrix, deformation))
         return {"kinetic": float(kinetic), "elastic": elastic, "gravity": float(gravity),
                 "total": float(kinetic + elastic + gravity)}
 
@@ -506,11 +540,16 @@ def simulate(model: IsolatorModel, base: BaseMotion | None = None,
 
 
 def static_equilibrium(model: IsolatorModel, base_pose: Array | None = None,
-                       layout: Layout | None = None) -> dict[str, float]:
-    """Static equilibrium under gravity: the MODEL.md outputs (m, rad, N)."""
+                       layout: Layout | None = None, platform_wrench: Array | None = None
+                       ) -> dict[str, float]:
+    """Static equilibrium under gravity: the MODEL.md outputs (m, rad, N).
+
+    platform_wrench : (6,) optional external dead load on the platform, inertial axes:
+        force (N) at its centre of mass, then moment (N m).
+    """
     layout = layout if layout is not None else build_layout(model)
     data = assembly_data(layout)
     pose = np.zeros(6) if base_pose is None else np.asarray(base_pose, dtype=float)
     forces = model_actuator_forces(model, data.n_branches)
-    res = solve_static(data, pose, forces)
+    res = solve_static(data, pose, forces, platform_wrench=platform_wrench)
     return outputs_of(data, res, np.zeros((len(data.hinge_frames), 6)), forces)

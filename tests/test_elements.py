@@ -74,6 +74,75 @@ def test_hinge_matrix_is_the_jacobian_of_the_hinge_law(a1: float) -> None:
                                atol=1e-14)
 
 
+def coupled_hinge_map(z: np.ndarray, frame0, k, c, a1, h, f_act):  # type: ignore[no-untyped-def]
+    """Output state of a coupled 6 x 6 hinge law, K y + C y_dot + f_a e_z = -(F^T q,
+    F^T m_mid), solved by plain fixed-point iteration on y = (d, phi)."""
+    theta, m, q = z[3:6], z[6:9], z[9:12]
+    s = np.linalg.inv(k + a1 * c)
+    y = np.zeros(6)
+    for _ in range(300):
+        f = rotation_matrix(theta) @ frame0 @ exp_so3(y[3:] / 2)
+        m_mid = m - 0.5 * np.cross(f @ y[:3], q)
+        load = np.concatenate([f.T @ q, f.T @ m_mid])
+        y = -s @ (load + c @ h + np.array([0, 0, f_act, 0, 0, 0]))
+    d, phi = y[:3], y[3:]
+    f = rotation_matrix(theta) @ frame0 @ exp_so3(phi / 2)
+    a_out = rotation_matrix(theta) @ frame0 @ exp_so3(phi) @ frame0.T
+    theta_out = np.array([np.arctan2(a_out[2, 1], a_out[2, 2]), -np.arcsin(a_out[2, 0]),
+                          np.arctan2(a_out[1, 0], a_out[0, 0])])
+    dr = f @ d
+    return np.concatenate([z[:3] + dr, theta_out, m - np.cross(dr, q), q, [1.0]]), d, phi
+
+
+def coupled_law(diagonal: np.ndarray, strength: float) -> np.ndarray:
+    """A symmetric positive-definite 6 x 6 law with the given diagonal whose off-diagonal
+    terms (translation-rotation included) reach ``strength`` of the geometric mean."""
+    root = np.sqrt(diagonal)
+    mix = RNG.normal(size=(6, 6))
+    mix = strength * (mix + mix.T) / np.abs(mix + mix.T).max()
+    np.fill_diagonal(mix, 1.0)
+    assert np.linalg.eigvalsh(mix).min() > 0.0
+    return root[:, None] * mix * root[None, :]
+
+
+@pytest.mark.parametrize("a1", [0.0, A1])
+def test_coupled_hinge_matrix_is_the_jacobian_of_the_hinge_law(a1: float) -> None:
+    frame0 = random_frame()
+    k = coupled_law(np.array([3e3, 4e3, 5e3, 20.0, 30.0, 40.0]), 0.3)
+    c = coupled_law(np.array([1.0, 2.0, 3.0, 0.01, 0.02, 0.03]), 0.3)
+    h = RNG.normal(size=6) * 1e-2
+    z = np.concatenate([RNG.normal(size=3) * 0.1, RNG.normal(size=3) * 0.2,
+                        RNG.normal(size=3), RNG.normal(size=3) * 10, [1.0]])
+    out, d, phi = coupled_hinge_map(z, frame0, k, c, a1, h, 2.5)
+    # the coupling matters: the diagonal law alone would deform the hinge otherwise
+    diag_out = coupled_hinge_map(z, frame0, np.diag(np.diag(k)), np.diag(np.diag(c)), a1,
+                                 h, 2.5)[0]
+    assert np.abs(diag_out[:6] - out[:6]).max() > 1e-2 * np.abs(out[:3] - z[:3]).max()
+    lin = el.hinge_linearisation(frame0, k, c, a1, h, z, d, phi, 2.5)
+    u = el.hinge_transfer_matrix(lin)
+    np.testing.assert_allclose(u @ z, out, rtol=0, atol=1e-12)
+    fd = jacobian(lambda zz: coupled_hinge_map(zz, frame0, k, c, a1, h, 2.5)[0], z)
+    np.testing.assert_allclose(u[:, :12], fd, rtol=1e-5, atol=1e-8 * np.abs(fd).max())
+    d_rec, phi_rec = el.hinge_deformation(lin, z)
+    np.testing.assert_allclose(np.concatenate([d_rec, phi_rec]), np.concatenate([d, phi]),
+                               atol=1e-14)
+
+
+def test_diagonal_matrix_law_gives_the_uncoupled_hinge() -> None:
+    # a (6, 6) diagonal law takes the matrix path; it must match the (6,) path
+    frame0 = random_frame()
+    k = np.array([3e3, 4e3, 5e3, 20.0, 30.0, 40.0])
+    c = np.array([1.0, 2.0, 3.0, 0.01, 0.02, 0.03])
+    h = RNG.normal(size=6) * 1e-2
+    z = np.concatenate([RNG.normal(size=3) * 0.1, RNG.normal(size=3) * 0.2,
+                        RNG.normal(size=3), RNG.normal(size=3) * 10, [1.0]])
+    d, phi = RNG.normal(size=3) * 1e-3, RNG.normal(size=3) * 1e-2
+    vec = el.hinge_linearisation(frame0, k, c, A1, h, z, d, phi, 1.5)
+    mat = el.hinge_linearisation(frame0, np.diag(k), np.diag(c), A1, h, z, d, phi, 1.5)
+    np.testing.assert_allclose(mat.u, vec.u, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(mat.y_x, vec.y_x, rtol=1e-13, atol=1e-18)
+
+
 def test_hinge_newton_step_converges_quadratically() -> None:
     frame0 = random_frame()
     k = np.array([3e3, 4e3, 5e3, 20.0, 30.0, 40.0])
