@@ -1,10 +1,13 @@
-"""Wall time of the paper's case on three solvers, side by side in one run.
+"""Wall time and agreement of the paper's case on three solvers, side by side in one run.
 
-    python benchmarks/bench_solvers.py [--t-end 1.0] [--dt 1e-4] [--repeat 1]
+    python benchmarks/bench_solvers.py [--model 3upu|hexapod] [--t-end 1.0] [--dt 1e-4]
+                                       [--repeat 1] [--ne-rtol 1e-10]
 
 Runs the DT-TMM of this project, the scipy Newton-Euler reference (Radau) and Exudyn on
-the default model with the paper's eq. (22) base motion, and prints each solver's wall
-time and its ratio to the DT-TMM, plus the largest output difference between them.
+the chosen built-in model (the 3-UPU of MODEL.md, default, or the cubic hexapod of
+HEXAPOD.md) with the paper's eq. (22) base motion, and prints each solver's wall time and
+its ratio to the DT-TMM, then for every output group the largest difference between the
+solvers as a fraction of the reference's peak-to-peak (t >= 20 ms).
 """
 
 from __future__ import annotations
@@ -14,9 +17,9 @@ import time
 
 import numpy as np
 
+from isolator_tmm.description import PRESET_NAMES, preset_model
 from isolator_tmm.excitation import paper_base_motion
 from isolator_tmm.layout import build_layout
-from isolator_tmm.model import IsolatorModel
 from isolator_tmm.simulation import simulate
 
 
@@ -29,16 +32,33 @@ def best_time(fn, repeat: int):  # type: ignore[no-untyped-def]
     return best, result
 
 
+def output_groups(names: list[str]) -> dict[str, list[str]]:
+    """The outputs by kind: translations, rotations, strokes, motor forces, base forces."""
+    return {
+        "platform translations": [n for n in names if n in ("platform_x", "platform_y",
+                                                            "platform_z")],
+        "platform rotations": [n for n in names if n.startswith("platform_r")],
+        "strokes": [n for n in names if n.endswith("_stroke")],
+        "motor forces": [n for n in names if n.endswith("_force") and n.startswith("branch")],
+        "base forces": [n for n in names if n.startswith("base_force")],
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", choices=PRESET_NAMES, default="3upu")
     parser.add_argument("--t-end", type=float, default=1.0)
     parser.add_argument("--dt", type=float, default=1e-4)
     parser.add_argument("--repeat", type=int, default=1)
+    parser.add_argument("--ne-rtol", type=float, default=1e-10,
+                        help="Radau's relative tolerance in the Newton-Euler reference")
     args = parser.parse_args()
-    model = IsolatorModel().with_solver(dt=args.dt, t_end=args.t_end)
+    model = preset_model(args.model).with_solver(dt=args.dt, t_end=args.t_end,
+                                                 output_interval=1e-3)
     layout = build_layout(model)
     base = paper_base_motion()
     rows = []
+    simulate(model.with_solver(t_end=10 * args.dt))   # compile (or load) the kernel first
     t_tmm, tmm = best_time(lambda: simulate(model), args.repeat)
     rows.append(("DT-TMM (this project)", t_tmm))
     outputs = {"DT-TMM": tmm.outputs}
@@ -53,27 +73,30 @@ def main() -> None:
         print("exudyn not installed: skipped")
     from isolator_tmm.validation.newton_euler import simulate_newton_euler
 
-    t_ne, ne = best_time(lambda: simulate_newton_euler(layout, base, tmm.time), args.repeat)
-    rows.append(("scipy Newton-Euler (Radau)", t_ne))
+    t_ne, ne = best_time(lambda: simulate_newton_euler(layout, base, tmm.time,
+                                                       rtol=args.ne_rtol), args.repeat)
+    rows.append((f"scipy Newton-Euler (Radau, rtol {args.ne_rtol:g})", t_ne))
     outputs["Newton-Euler"] = ne
-    print(f"paper case, t = 0..{args.t_end:g} s, dt = {args.dt:g} s "
+    print(f"{args.model}, paper case, t = 0..{args.t_end:g} s, dt = {args.dt:g} s "
           f"({int(round(args.t_end / args.dt))} steps)")
-    print(f"{'solver':36s} {'wall s':>9s} {'s per sim s':>12s} {'x DT-TMM':>9s}")
+    print(f"{'solver':40s} {'wall s':>9s} {'s per sim s':>12s} {'x DT-TMM':>9s}")
     for name, wall in rows:
-        print(f"{name:36s} {wall:9.3f} {wall / args.t_end:12.3f} {wall / t_tmm:9.2f}")
+        print(f"{name:40s} {wall:9.3f} {wall / args.t_end:12.3f} {wall / t_tmm:9.2f}")
     mask = tmm.time >= 0.02 - 1e-12
-    groups = {"positions, strokes, forces": [n for n in tmm.names
-                                             if not n.startswith("platform_r")],
-              "tilts": ["platform_rx", "platform_ry"]}
-    for other in ("Exudyn", "Newton-Euler"):
-        if other not in outputs:
-            continue
-        for label, names in groups.items():
-            worst = max(
-                (float(np.max(np.abs(tmm.outputs[n][mask] - outputs[other][n][mask]))
-                       / np.ptp(outputs[other][n][mask])), n) for n in names)
-            print(f"largest DT-TMM - {other} difference, {label}: {worst[0]:.2e} of "
-                  f"peak-to-peak ({worst[1]}, t >= 20 ms)")
+    pairs = [("DT-TMM", "Newton-Euler"), ("DT-TMM", "Exudyn"), ("Exudyn", "Newton-Euler")]
+    print("largest difference, fraction of the second solver's peak-to-peak, t >= 20 ms:")
+    print(f"{'group':24s}" + "".join(f"{a + ' - ' + b:>28s}" for a, b in pairs))
+    for label, names in output_groups(tmm.names).items():
+        cells = []
+        for a, b in pairs:
+            if a not in outputs or b not in outputs:
+                cells.append(f"{'-':>28s}")
+                continue
+            error, name = max(
+                (float(np.max(np.abs(outputs[a][n][mask] - outputs[b][n][mask]))
+                       / np.ptp(outputs[b][n][mask])), n) for n in names)
+            cells.append(f"{error:>10.2e} ({name:>15s})")
+        print(f"{label:24s}" + "".join(cells))
 
 
 if __name__ == "__main__":

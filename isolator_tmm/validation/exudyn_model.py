@@ -12,11 +12,16 @@ Model
   coordinate constraints; their offsets are set to the base pose before every step, so the
   position-level (index-3) constraints hold the prescribed pose exactly at each step's end
   time.
-- Every hinge is an ``ObjectConnectorRigidBodySpringDamper`` with diagonal 6x6 stiffness and
-  damping, the hinge frame R0 given to both markers, and ``useIntrinsicFormulation=True``.
+- Every hinge is an ``ObjectConnectorRigidBodySpringDamper`` with the hinge's 6x6 stiffness
+  and damping (diagonal for uncoupled springs, the full matrices of a coupled law), the
+  hinge frame R0 given to both markers, and ``useIntrinsicFormulation=True``.
 - An actuator force f along z_l (tension positive) enters as the connector's axial offset
-  -f / k_z, which is exact: the connector's axial force is k_z (u_z - offset_z) + c_z v_z.
-  A motor with k_z = 0 takes the force through a spring-force user function instead.
+  -f / k_z, which is exact for an uncoupled law: the connector's axial force is
+  k_z (u_z - offset_z) + c_z v_z. A motor with k_z = 0, or with a coupled law (where an
+  offset would also load the coupled directions), takes the force through a spring-force
+  user function instead.
+- Any layout of hinge - body - ... - hinge branches: the 3-UPU of MODEL.md and the hexapod
+  of HEXAPOD.md alike; each branch's stroke and force are read at its motor hinge.
 
 Exudyn's intrinsic spring-damper against MODEL.md's hinge law
 -------------------------------------------------------------
@@ -37,7 +42,7 @@ Different:
   at one midpoint; the two points differ by (r_O - r_I) - F u, so the pair leaves a
   couple of second order.
 
-Measured in the paper case (phi up to 0.02 rad, strokes up to 2 mm), against the hinge
+Measured in the 3-UPU paper case (phi up to 0.02 rad, strokes up to 2 mm), against the hinge
 law evaluated on Exudyn's own states: the Hooke hinges' forces differ by up to 2e-4 N
 (1e-5 of their peak), the motors' axial forces by 3e-5 N, the torques by 1e-7 N m. The
 motors' lateral forces differ by up to 0.13 N (3 %), the transport term of the stroke;
@@ -174,6 +179,12 @@ def _actuator_user_function(model: _Model, branch: int) -> Callable[..., list[fl
     return force
 
 
+def _law(values: ArrayLike) -> Array:
+    """A hinge's stiffness or damping as the 6x6 matrix Exudyn takes: (6,) or (6, 6)."""
+    v = np.asarray(values, dtype=float)
+    return np.diag(v) if v.ndim == 1 else v.copy()
+
+
 def _add_hinge(model: _Model, hinge: HingeSpec, inp: tuple[int, RigidBodySpec],
                out: tuple[int, RigidBodySpec], actuated: bool) -> None:
     from exudyn.itemInterface import MarkerBodyRigid, RigidBodySpringDamper
@@ -186,20 +197,23 @@ def _add_hinge(model: _Model, hinge: HingeSpec, inp: tuple[int, RigidBodySpec],
             rotation=frame, translation=position - np.asarray(spec.com, float))))
         for obj, spec in (inp, out)
     ]
-    k = np.asarray(hinge.stiffness, dtype=float)
+    k = _law(hinge.stiffness)
+    c = _law(hinge.damping)
+    coupled = bool(np.any(k != np.diag(np.diag(k))) or np.any(c != np.diag(np.diag(c))))
     actuated = actuated and hinge.actuator >= 0
+    by_offset = actuated and k[2, 2] != 0.0 and not coupled
     extra: dict[str, Any] = {}
-    if actuated and k[2] == 0.0:
-        # the offset cannot carry a force without axial stiffness: add it to the law
+    if actuated and not by_offset:
+        # an offset cannot carry the force without axial stiffness, and would load the
+        # coupled directions of a coupled law: add the force to the law instead
         extra["springForceTorqueUserFunction"] = _actuator_user_function(
             model, hinge.actuator)
     connector = mbs.AddObject(RigidBodySpringDamper(
-        markerNumbers=markers, stiffness=np.diag(k),
-        damping=np.diag(np.asarray(hinge.damping, dtype=float)),
+        markerNumbers=markers, stiffness=k, damping=c,
         useIntrinsicFormulation=True, **extra))
     model.hinge_objects[hinge.name] = connector
-    if actuated and k[2] != 0.0:
-        model.offset_actuators.append((connector, float(k[2]), hinge.actuator))
+    if by_offset:
+        model.offset_actuators.append((connector, float(k[2, 2]), hinge.actuator))
     elif actuated:
         model.function_actuators.append(connector)
 
@@ -374,7 +388,7 @@ def _add_sensors(model: _Model, energy: bool) -> _Sensors:
                                           storeInternal=True, writeToFile=False))
 
     hinges = model.hinge_objects
-    motors = [hinges[b.hinges[1].name] for b in layout.branches]
+    motors = [hinges[b.motor.name] for b in layout.branches]
     lowers = [hinges[b.hinges[0].name] for b in layout.branches]
     platform = model.body_nodes[layout.platform.name]
     kinetic: list[int] = []
@@ -496,7 +510,8 @@ def _run(layout: Layout, base: BaseMotion, t_end: float, dt: float, output_inter
     model = _build(layout, actuated=actuator is not None)
     if energy and model.function_actuators:
         # Exudyn has no potential energy for a connector whose law is a user function
-        raise ValueError("energy=True needs k_z > 0 in every actuated motor")
+        raise ValueError("energy=True needs k_z > 0 and an uncoupled law in every "
+                         "actuated motor")
     sensors = _add_sensors(model, energy)
     _set_actuators(model, _actuator_values(actuator, 0.0, count))
     _solve_static(model, np.asarray(base.pose(0.0), dtype=float))

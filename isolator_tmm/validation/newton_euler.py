@@ -1,7 +1,8 @@
 """Independent reference solver: Newton-Euler equations of the free rigid bodies.
 
-This is the project's second formulation of the benchmark model (MODEL.md), written
-without any of the transfer-matrix code so that the two can check each other. Every free
+This is the project's second formulation of the benchmark model (MODEL.md) and of any
+other Layout (the hexapod of HEXAPOD.md, coupled 6 x 6 hinge laws), written without any
+of the transfer-matrix code so that the two can check each other. Every free
 body carries its own absolute coordinates; the spring-damper hinges are force elements
 between them; the resulting stiff ODE is integrated by scipy's Radau method.
 
@@ -19,7 +20,8 @@ Hinge law (MODEL.md, Hinges), for a hinge with reference frame R0 between an inp
 I (base side) and an output body O: phi = log(R0^T A_I^T A_O R0), mid frame
 F = A_I R0 exp(phi/2), d = F^T (r_Opt - r_Ipt); the local force and moment on O are
 f = -(K d + C d_dot) - f_act e_z and tau = -(K' phi + C' phi_dot), applied at the hinge
-midpoint in the mid frame, and the opposite on I.
+midpoint in the mid frame, and the opposite on I. A coupled hinge law (6 x 6 K and C over
+y = (d, phi)) gives (f, tau) = -(K y + C y_dot) - f_act e_z.
 
 Displacements are carried instead of absolute positions, and A - I instead of A, so that
 the 1e7 N/m hinges see their micrometre stretches without the round-off of 0.1 m
@@ -33,6 +35,9 @@ and hinges.
 Accuracy and cost, paper case (eq. 22, t = 0..1 s, 1001 samples): at the default
 rtol = 1e-10 every output agrees with a run at rtol = 1e-12 to 1e-7 of its peak-to-peak
 (1.1e-6 at rtol = 1e-9); the run takes about 9 s (6 s at rtol = 1e-9) on a 2-core box.
+The hexapod (13 free bodies) costs more, mostly in its start transient: about 40 s for
+0 to 0.2 s at rtol = 1e-10, 20 s at rtol = 1e-8 (outputs within 4e-6 of their ranges of
+the former) and 33 s for 0 to 1 s at rtol = 1e-8.
 """
 
 from __future__ import annotations
@@ -261,7 +266,10 @@ class FreeBodySystem:
     s_in, s_out : (h, 3) arrays, m, attachment points relative to the CM of the attached
         body in body axes (relative to the base frame origin for the base).
     frame : (h, 3, 3) array, hinge reference frames R0, columns x_l, y_l, z_l.
-    stiffness, damping : (h, 6) arrays, N/m, N m/rad; N s/m, N m s/rad.
+    stiffness, damping : (h, 6) arrays, N/m, N m/rad; N s/m, N m s/rad: the diagonals.
+    stiffness_coupling, damping_coupling : (h, 6, 6) arrays, the off-diagonal rest of
+        coupled 6 x 6 hinge laws over (d, phi) (zero diagonals), or None when every law
+        is uncoupled.
     actuator : (h,) int array, actuator index along z_l, or -1.
     n_actuators : int
     incidence_in, incidence_out : (n + 1, h) arrays, 1 where a hinge's input (output) is
@@ -288,6 +296,8 @@ class FreeBodySystem:
     incidence_out: Array
     incidence: Array
     frame_t: Array
+    stiffness_coupling: Array | None = None
+    damping_coupling: Array | None = None
 
     @property
     def n_bodies(self) -> int:
@@ -334,6 +344,18 @@ class FreeBodySystem:
         if np.any(actuator >= n_actuators):
             raise ValueError(f"hinge actuator index >= n_actuators = {n_actuators}")
 
+        def law(values: ArrayLike) -> Array:
+            v = np.asarray(values, dtype=float)
+            return np.diag(v) if v.ndim == 1 else v
+
+        k_full = np.array([law(h.stiffness) for h in hinges]).reshape(-1, 6, 6)
+        c_full = np.array([law(h.damping) for h in hinges]).reshape(-1, 6, 6)
+        k_diag = np.diagonal(k_full, axis1=1, axis2=2).copy()
+        c_diag = np.diagonal(c_full, axis1=1, axis2=2).copy()
+        k_rest = k_full - k_diag[:, :, None] * np.eye(6)
+        c_rest = c_full - c_diag[:, :, None] * np.eye(6)
+        coupled = bool(np.any(k_rest != 0.0) or np.any(c_rest != 0.0))
+
         def offset(idx: NDArray[np.int_]) -> Array:
             return pos - np.where((idx == BASE)[:, None], 0.0, com[np.maximum(idx, 0)])
 
@@ -354,14 +376,16 @@ class FreeBodySystem:
             s_in=offset(hin),
             s_out=offset(hout),
             frame=frame,
-            stiffness=np.array([h.stiffness for h in hinges], dtype=float).reshape(-1, 6),
-            damping=np.array([h.damping for h in hinges], dtype=float).reshape(-1, 6),
+            stiffness=k_diag,
+            damping=c_diag,
             actuator=actuator,
             n_actuators=int(n_actuators),
             incidence_in=incidence(hin),
             incidence_out=incidence(hout),
             incidence=incidence(hout) - incidence(hin),
             frame_t=np.swapaxes(frame, -1, -2).copy(),
+            stiffness_coupling=k_rest if coupled else None,
+            damping_coupling=c_rest if coupled else None,
         )
 
 
@@ -388,25 +412,33 @@ class LayoutSystem:
 
 
 def system_from_layout(layout: Layout) -> LayoutSystem:
-    """Bodies: branch i's lower half 2i, upper half 2i+1, the platform last.
+    """Bodies branch after branch, base to platform, the platform last; hinges likewise.
 
-    Hinges: branch i's lower, motor and upper hinge are 3i, 3i+1 and 3i+2.
+    Any branch of hinge - body - ... - hinge (the 3-UPU and the hexapod leg: lower hinge,
+    motor half, motor, motor half, upper hinge, so bodies 2i, 2i+1 and hinges 3i..3i+2).
     """
     bodies: list[RigidBodySpec] = []
     hinges: list[HingeSpec] = []
     inputs: list[int] = []
     outputs: list[int] = []
+    motors: list[int] = []
+    lowers: list[int] = []
     n = len(layout.branches)
-    platform = 2 * n
-    for i, branch in enumerate(layout.branches):
+    platform = sum(len(br.bodies) for br in layout.branches)
+    for branch in layout.branches:
+        first = len(bodies)
+        chain = [BASE, *range(first, first + len(branch.bodies)), platform]
+        lowers.append(len(hinges))
+        motors.append(len(hinges) + branch.motor_index)
         bodies += list(branch.bodies)
         hinges += list(branch.hinges)
-        inputs += [BASE, 2 * i, 2 * i + 1]
-        outputs += [2 * i, 2 * i + 1, platform]
+        inputs += chain[:-1]
+        outputs += chain[1:]
     bodies.append(layout.platform)
     system = FreeBodySystem.from_parts(bodies, hinges, inputs, outputs, layout.gravity,
                                        n_actuators=n)
-    return LayoutSystem(system, platform, 3 * np.arange(n) + 1, 3 * np.arange(n))
+    return LayoutSystem(system, platform, np.array(motors, dtype=int),
+                        np.array(lowers, dtype=int))
 
 
 # --------------------------------------------------------------------------------------
@@ -553,6 +585,14 @@ def hinge_loads(sys: FreeBodySystem, base: BaseState, y: Array,
         act = sys.actuator
         f[..., 2] -= np.where(act >= 0, fa[np.maximum(act, 0)], 0.0)
     tau = -(sys.stiffness[:, 3:] * phi + sys.damping[:, 3:] * phi_dot)
+    if sys.stiffness_coupling is not None and sys.damping_coupling is not None:
+        # the off-diagonal terms of coupled laws, over y = (d, phi) and its rate
+        y = np.concatenate([d, phi], -1)
+        y_dot = np.concatenate([d_dot, phi_dot], -1)
+        extra = -(np.einsum("hij,khj->khi", sys.stiffness_coupling, y)
+                  + np.einsum("hij,khj->khi", sys.damping_coupling, y_dot))
+        f = f + extra[..., :3]
+        tau = tau + extra[..., 3:]
 
     force = _matvec(frame, f)
     moment = _matvec(frame, tau)
@@ -599,7 +639,8 @@ def unpack_state(y: ArrayLike, n: int) -> tuple[Array, Array, Array, Array]:
 def mechanical_energy(sys: FreeBodySystem, base: BaseState, y: ArrayLike) -> float:
     """Kinetic energy plus hinge spring energy (J); gravity's potential is not included.
 
-    Spring energy per hinge: 1/2 d^T K d + 1/2 phi^T K' phi.
+    Spring energy per hinge: 1/2 y^T K y, y = (d, phi) (1/2 d^T K d + 1/2 phi^T K' phi
+    for an uncoupled law).
     """
     y2 = np.asarray(y, dtype=float).reshape(1, -1)
     _, psi, v, w = _split_state(y2, sys.n_bodies)
@@ -610,6 +651,9 @@ def mechanical_energy(sys: FreeBodySystem, base: BaseState, y: ArrayLike) -> flo
     loads = hinge_loads(sys, base, y2)
     spring = 0.5 * float(np.sum(sys.stiffness[:, :3] * loads.d[0] ** 2))
     spring += 0.5 * float(np.sum(sys.stiffness[:, 3:] * loads.phi[0] ** 2))
+    if sys.stiffness_coupling is not None:
+        y = np.concatenate([loads.d[0], loads.phi[0]], -1)
+        spring += 0.5 * float(np.einsum("hi,hij,hj->", y, sys.stiffness_coupling, y))
     return kinetic + spring
 
 
