@@ -25,6 +25,7 @@ from isolator_tmm.excitation import paper_base_motion
 from isolator_tmm.layout import build_layout
 from isolator_tmm.model import IsolatorModel, model_from_dict
 from isolator_tmm.simulation import Simulation, SimulationResult, simulate, static_equilibrium
+from isolator_tmm.validation import newton_euler as ne
 from isolator_tmm.validation.newton_euler import simulate_newton_euler
 from isolator_tmm.validation.newton_euler import static_equilibrium as ne_static
 
@@ -192,3 +193,16 @@ def test_coupled_hinge_hexapod_matches_exudyn(coupled_runs) -> None:
 def test_compiled_backend_refuses_coupled_hinges() -> None:
     with pytest.raises(ValueError, match="uncoupled"):
         Simulation(coupled_hexapod(T_END_COUPLED), backend="numba")
+
+
+def test_coupled_hinge_elastic_energy_matches_newton_euler() -> None:
+    # 1/2 y^T K y with the full matrices, at the static equilibrium under gravity: the
+    # reference sums it from its own hinge kinematics
+    model = coupled_hexapod(T_END_COUPLED)
+    elastic = Simulation(model).energy()["elastic"]
+    ls = ne.system_from_layout(build_layout(model))
+    rest = ne.BaseState.from_pose(np.zeros(6))
+    y = ne.solve_equilibrium(ls.system, rest)
+    reference = ne.mechanical_energy(ls.system, rest, y)
+    assert ls.system.stiffness_coupling is not None
+    assert elastic == pytest.approx(reference, rel=1e-7)

@@ -21,6 +21,7 @@ from isolator_tmm.cli import main
 from isolator_tmm.description import hinge_type, preset_model
 from isolator_tmm.layout import build_layout
 from isolator_tmm.model import Gravity, Hinge, IsolatorModel, save_model
+from isolator_tmm.simulation import static_equilibrium
 from isolator_tmm.stiffness import platform_spring_stiffness, static_stiffness
 
 EDGE = 0.1                      # m, cube edge = leg length
@@ -114,3 +115,24 @@ def test_cli_prints_the_closed_form_stiffness_of_a_saved_model(tmp_path, capsys)
     k = np.array(json.loads(out)["stiffness"])
     assert k.shape == (6, 6)
     assert relative_error(k, closed_form()) < 1e-6
+
+
+def test_platform_wrench_passes_through_to_the_base() -> None:
+    # statics of the whole isolator: the lower hinges carry the weight plus the load
+    model = IsolatorModel()
+    lay = build_layout(model)
+    wrench = np.array([1.0, -2.0, 3.0, 0.1, 0.2, -0.3])
+    out = static_equilibrium(model, layout=lay, platform_wrench=wrench)
+    weight = lay.gravity * sum(b.mass for b in lay.free_bodies)
+    base = np.array([out[f"base_force_{c}"] for c in "xyz"])
+    np.testing.assert_allclose(base, weight + wrench[:3], rtol=0, atol=1e-10)
+    unloaded = static_equilibrium(model, layout=lay)
+    # and the platform moves along the force (positive work on a stable equilibrium)
+    moved = np.array([out[f"platform_{c}"] - unloaded[f"platform_{c}"] for c in "xyz"])
+    assert moved @ wrench[:3] > 0.0
+
+
+def test_cli_refuses_a_point_without_stiffness(capsys) -> None:
+    assert main(["static", "--point", "0", "0", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "isolator-tmm: error: --point needs --stiffness"
