@@ -24,7 +24,13 @@ from isolator_tmm.description import description_to_toml, preset_model
 from isolator_tmm.excitation import paper_base_motion
 from isolator_tmm.layout import build_layout
 from isolator_tmm.model import IsolatorModel, model_from_dict
-from isolator_tmm.simulation import Simulation, SimulationResult, simulate, static_equilibrium
+from isolator_tmm.simulation import (
+    Simulation,
+    SimulationError,
+    SimulationResult,
+    simulate,
+    static_equilibrium,
+)
 from isolator_tmm.validation import newton_euler as ne
 from isolator_tmm.validation.newton_euler import simulate_newton_euler
 from isolator_tmm.validation.newton_euler import static_equilibrium as ne_static
@@ -206,3 +212,16 @@ def test_coupled_hinge_elastic_energy_matches_newton_euler() -> None:
     reference = ne.mechanical_energy(ls.system, rest, y)
     assert ls.system.stiffness_coupling is not None
     assert elastic == pytest.approx(reference, rel=1e-7)
+
+
+def test_a_singular_coupled_law_is_refused_by_name() -> None:
+    # positive semi-definite is a valid description (a free combined direction), but
+    # the transfer matrix of the hinge needs K (statics) to be invertible
+    lay = build_layout(coupled_hexapod(T_END_COUPLED))
+    k = offset_spring([1e7, 1e7, 1e7, 10.0, 10.0, 0.0], OFFSET)
+    assert np.linalg.eigvalsh(k).min() < 1e-9 * np.abs(k).max()
+    singular = replace(lay, branches=tuple(
+        replace(br, hinges=(*br.hinges[:2], replace(br.hinges[2], stiffness=k)))
+        for br in lay.branches))
+    with pytest.raises(SimulationError, match="6 x 6 stiffness matrix is singular"):
+        Simulation(coupled_hexapod(T_END_COUPLED), layout=singular)
