@@ -163,7 +163,8 @@ def top_boundary_system(rows: Array, rhs: Array, s_tops: Array, e_tops: Array
 
 def run_pass_riccati(data: AssemblyData, est: Estimate, hist: History, a0: float,
                      a1: float, base_pose: Array, actuator_forces: Array,
-                     with_condition: bool = False) -> PassResult:
+                     with_condition: bool = False,
+                     platform_wrench: Array | None = None) -> PassResult:
     """One linearise - sweep - solve - recover pass, the Riccati form of ``run_pass``.
 
     Same arguments and result as :func:`isolator_tmm.assembly.run_pass` (a0, a1 the
@@ -173,7 +174,7 @@ def run_pass_riccati(data: AssemblyData, est: Estimate, hist: History, a0: float
     ``condition`` is that of the (equilibrated) 6n x 6n top-load system.
     """
     n = data.n_branches
-    lin = linearise(data, est, hist, a0, a1, base_pose, actuator_forces)
+    lin = linearise(data, est, hist, a0, a1, base_pose, actuator_forces, platform_wrench)
     sweeps = [riccati_sweep(mats, lin.bottom_poses[j].astype(lin.dtype))
               for j, mats in enumerate(lin.element_u)]
     s_tops = np.array([sw[0][-1] for sw in sweeps])
