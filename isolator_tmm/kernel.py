@@ -53,6 +53,8 @@ _jit = njit(cache=True, error_model="numpy", fastmath={"contract"})
 
 # status codes of the compiled loops
 OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED = 0, 1, 2, 3
+# KernelModel.transfer: how a pass solves the boundary problem (simulation.TRANSFERS)
+PLAIN, RICCATI = 0, 1
 
 
 class KernelModel(NamedTuple):
@@ -60,7 +62,9 @@ class KernelModel(NamedTuple):
 
     ``branch_hinges[j, k]`` and ``branch_bodies[j, k]`` are the hinge and body indices of
     branch j, base to platform, padded with -1; ``branch_body_count[j]`` bodies and one hinge
-    more per branch. Units as in AssemblyData.
+    more per branch. Units as in AssemblyData. ``transfer`` selects the pass: PLAIN (the
+    branch maps of the bottom loads, assembly.run_pass) or RICCATI (the sweep of
+    riccati.run_pass_riccati).
     """
 
     branch_hinges: IntArray      # (n, max hinges)
@@ -81,6 +85,7 @@ class KernelModel(NamedTuple):
     platform_l_inputs: Array     # (n, 3)
     platform_l_ic: Array         # (3,)
     gravity: Array               # (3,)
+    transfer: int                # PLAIN or RICCATI
 
 
 class Workspace(NamedTuple):
@@ -115,10 +120,16 @@ class Workspace(NamedTuple):
     platform_b: Array  # (6,)
     platform_h: Array
     outputs: Array    # (2n + 9,) MODEL.md outputs of the last step
+    # the Riccati pass only: per branch and connection point k, the element leaving k
+    ric_lu: Array     # (n, points, 6, 6) LU factors of A_k^T (row swaps in ric_piv)
+    ric_piv: IntArray  # (n, points, 6)
+    ric_mf: Array     # (n, points, 6) U_fx e_k + u_f, the affine part of f_(k+1)
+    ric_f: Array      # (6,) scratch load vector of the back sweep
 
 
-def kernel_model(data: AssemblyData) -> KernelModel:
-    """The constant arrays of ``data`` in the dtypes and layout the compiled code needs."""
+def kernel_model(data: AssemblyData, riccati: bool = False) -> KernelModel:
+    """The constant arrays of ``data`` in the dtypes and layout the compiled code needs;
+    ``riccati`` selects the Riccati pass (KernelModel.transfer)."""
     n = data.n_branches
     max_h = max(len(h) for h in data.branch_hinges)
     max_b = max(max((len(b) for b in data.branch_bodies), default=0), 1)
@@ -147,7 +158,8 @@ def kernel_model(data: AssemblyData) -> KernelModel:
         f(data.hinge_damping, nh, 6), np.ascontiguousarray(data.hinge_actuator, dtype=np.int64),
         f(data.body_mass, nb), f(data.body_inertia, nb, 3, 3), f(data.body_l_ic, nb, 3),
         f(data.body_l_io, nb, 3), float(data.platform_mass), f(data.platform_inertia, 3, 3),
-        f(data.platform_l_inputs, n, 3), f(data.platform_l_ic, 3), f(data.gravity, 3))
+        f(data.platform_l_inputs, n, 3), f(data.platform_l_ic, 3), f(data.gravity, 3),
+        RICCATI if riccati else PLAIN)
 
 
 def workspace(data: AssemblyData) -> Workspace:
@@ -166,7 +178,8 @@ def workspace(data: AssemblyData) -> Workspace:
         np.zeros((n, 6)), states, np.zeros((2, nb, 6)), np.zeros((2, nh, 6)),
         np.zeros((2, 6)), np.zeros((2, n, 6)), np.zeros((nb, 6)), np.zeros((nb, 6)),
         np.zeros((nh, 6)), np.zeros((nh, 6)), np.zeros(6), np.zeros(6),
-        np.zeros(2 * n + 9))
+        np.zeros(2 * n + 9), np.zeros((n, points, 6, 6)),
+        np.zeros((n, points, 6), dtype=np.int64), np.zeros((n, points, 6)), np.zeros(6))
 
 
 # ------------------------------------------------------------- 3-vectors and 3 x 3
@@ -726,13 +739,103 @@ def _solve_boundary(ws: Workspace, equilibrate: bool) -> None:
         x[i] *= cols[i]
 
 
+# ------------------------------------------------------------------ Riccati sweep
+
+
+@_jit
+def _riccati_step(zmap: Array, lu: Array, piv: IntArray, mf: Array) -> None:
+    """Turn an element's output map into the Riccati relation at its output point.
+
+    riccati.riccati_sweep without the 13 x 13 matrix: the element functions were given
+    the input point's map in its own loads f_k (columns c < 6: [S_k e_c, e_c], affine
+    column [e_k, 0]), so their output map ``zmap`` (7, 12) holds B_k = U_xx S_k + U_xf
+    (pose rows, columns c), A_k = U_fx S_k + U_ff (load rows), and in its affine column
+    m_x = U_xx e_k + u_x and m_f = U_fx e_k + u_f. With S_(k+1) = B_k A_k^-1, i.e.
+    A_k^T S_(k+1)^T = B_k^T, and e_(k+1) = m_x - S_(k+1) m_f, ``zmap`` is overwritten by
+    the output point's map in its own loads f_(k+1): columns [S_(k+1) e_c, e_c], affine
+    [e_(k+1), 0]. B_k^T and S_(k+1)^T are both zmap[0:6, 0:6] (row c, pose entry i), so
+    the solve is in place.
+
+    lu, piv : (6, 6), (6,) the LU factors of A_k^T with partial pivoting (P A^T = L U,
+    rows swapped k <-> piv[k] in order), and mf (6,) m_f, for :func:`_riccati_back`.
+    """
+    for c in range(6):
+        for i in range(6):
+            lu[c, i] = zmap[c, 6 + i]
+        mf[c] = zmap[AFF, 6 + c]
+    # Gaussian elimination on [A^T | B^T], keeping the factors
+    for k in range(6):
+        p, big = k, abs(lu[k, k])
+        for i in range(k + 1, 6):
+            v = abs(lu[i, k])
+            if v > big:
+                p, big = i, v
+        piv[k] = p
+        if p != k:
+            for m in range(6):
+                lu[k, m], lu[p, m] = lu[p, m], lu[k, m]
+                zmap[k, m], zmap[p, m] = zmap[p, m], zmap[k, m]
+        inv = 1.0 / lu[k, k]
+        for i in range(k + 1, 6):
+            f = lu[i, k] * inv
+            lu[i, k] = f
+            for m in range(k + 1, 6):
+                lu[i, m] -= f * lu[k, m]
+            for m in range(6):
+                zmap[i, m] -= f * zmap[k, m]
+    for k in range(5, -1, -1):
+        inv = 1.0 / lu[k, k]
+        for m in range(6):
+            acc = zmap[k, m]
+            for i in range(k + 1, 6):
+                acc -= lu[k, i] * zmap[i, m]
+            zmap[k, m] = acc * inv
+    # e_(k+1) = m_x - S_(k+1) m_f, then the load part of the new map: identity, 0
+    for i in range(6):
+        acc = zmap[AFF, i]
+        for c in range(6):
+            acc -= zmap[c, i] * mf[c]
+        zmap[AFF, i] = acc
+    for c in range(NCOL):
+        for i in range(6):
+            zmap[c, 6 + i] = 1.0 if c == i else 0.0
+
+
+@_jit
+def _riccati_back(lu: Array, piv: IntArray, mf: Array, f_next: Array, f: Array) -> None:
+    """f = A_k^-1 (f_next - m_f): the loads at point k from those at k + 1.
+
+    With P A^T = L U (lu, piv of :func:`_riccati_step`), A = U^T L^T P: solve U^T y = r
+    (forward), L^T w = y (backward, unit diagonal), then f = P^T w (the swaps undone in
+    reverse order).
+    """
+    for i in range(6):
+        acc = f_next[i] - mf[i]
+        for k in range(i):
+            acc -= lu[k, i] * f[k]
+        f[i] = acc / lu[i, i]
+    for i in range(4, -1, -1):
+        acc = f[i]
+        for k in range(i + 1, 6):
+            acc -= lu[k, i] * f[k]
+        f[i] = acc
+    for k in range(5, -1, -1):
+        p = piv[k]
+        if p != k:
+            f[k], f[p] = f[p], f[k]
+
+
 # ------------------------------------------------------------------------- a pass
 
 
 @_jit
 def _pass(mdl: KernelModel, ws: Workspace, est: int, out: int, a0: float, a1: float,
           pose: Array, forces: Array, equilibrate: bool) -> None:
-    """assembly.run_pass: linearise, multiply along the branches, solve, recover.
+    """assembly.run_pass: linearise, multiply along the branches, solve, recover; with
+    mdl.transfer RICCATI, riccati.run_pass_riccati: the same linearisation, but each
+    element's output map is turned into the Riccati relation x = S f + e at its output
+    point (:func:`_riccati_step`), so the platform system is one for the branch-top loads
+    and the recovery sweeps down the branches (:func:`_riccati_back`).
 
     The estimate is read from result buffer ``est`` (its states; the angles and hinge
     deformations from ws.body_u, ws.hinge_u, ws.platform_u [out]) and the result written to
@@ -741,6 +844,7 @@ def _pass(mdl: KernelModel, ws: Workspace, est: int, out: int, a0: float, a1: fl
     equilibrate: compute new Ruiz scalings (else reuse the last ones, see _solve_boundary).
     """
     n = mdl.base_points.shape[0]
+    riccati = mdl.transfer == RICCATI
     est_states = ws.states[est]
     body_e, hinge_e, plat_e = ws.body_u[out], ws.hinge_u[out], ws.platform_u[out]
     th_base = _v(pose, 3)
@@ -768,6 +872,9 @@ def _pass(mdl: KernelModel, ws: Workspace, est: int, out: int, a0: float, a1: fl
                    (damp[3] * hist[3], damp[4] * hist[4], damp[5] * hist[5]),
                    a_in, h_in, th_in, _v(ze, 6), _v(ze, 9), _v(hinge_e[hn], 0),
                    _v(hinge_e[hn], 3))
+            if riccati:
+                _riccati_step(z[2 * k + 1], ws.ric_lu[j, 2 * k], ws.ric_piv[j, 2 * k],
+                              ws.ric_mf[j, 2 * k])
             if k == nb:
                 break
             bn = mdl.branch_bodies[j, k]
@@ -779,32 +886,71 @@ def _pass(mdl: KernelModel, ws: Workspace, est: int, out: int, a0: float, a1: fl
             _body(z[2 * k + 1], z[2 * k + 2], ws.rc[bn], att, h, inertia, inertial, linear,
                   mdl.body_mass[bn], a0, _v(mdl.body_l_ic[bn]), _v(mdl.body_l_io[bn]), th,
                   _v(ze, 0), _v(ze, 9))
+            if riccati:
+                _riccati_step(z[2 * k + 2], ws.ric_lu[j, 2 * k + 1],
+                              ws.ric_piv[j, 2 * k + 1], ws.ric_mf[j, 2 * k + 1])
             a_in, h_in, th_in = att, h, th
     th_p = _v(plat_e, 3)
     r_ic, h_p = _platform_system(mdl, ws, est_states, th_p, a0, a1)
     _solve_boundary(ws, equilibrate)
-    # recovery: every state vector and Newmark variable is its map times (loads, 1)
     states, loads = ws.states[out], ws.loads[out]
-    for j in range(n):
-        x = ws.sol[6 * ((j - 1) % n):6 * ((j - 1) % n) + 6]
-        loads[j, :] = x
-        nb = mdl.branch_body_count[j]
-        for p in range(2 * nb + 2):
-            _apply_map(ws.z[j, p], x, states[j, p, :12])
-        for k in range(nb + 1):
-            hn = mdl.branch_hinges[j, k]
-            _apply_map(ws.y[hn], x, hinge_e[hn])
-        for k in range(nb):
-            bn = mdl.branch_bodies[j, k]
-            _apply_map(ws.rc[bn], x, body_e[bn, :3])
-            for i in range(3):
-                body_e[bn, 3 + i] = states[j, 2 * k + 1, 3 + i]
+    if riccati:
+        _riccati_recover(mdl, ws, states, loads, hinge_e, body_e)
+    else:
+        # every state vector and Newmark variable is its map times (loads, 1)
+        for j in range(n):
+            x = ws.sol[6 * ((j - 1) % n):6 * ((j - 1) % n) + 6]
+            loads[j, :] = x
+            nb = mdl.branch_body_count[j]
+            for p in range(2 * nb + 2):
+                _apply_map(ws.z[j, p], x, states[j, p, :12])
+            for k in range(nb + 1):
+                hn = mdl.branch_hinges[j, k]
+                _apply_map(ws.y[hn], x, hinge_e[hn])
+            for k in range(nb):
+                bn = mdl.branch_bodies[j, k]
+                _apply_map(ws.rc[bn], x, body_e[bn, :3])
+                for i in range(3):
+                    body_e[bn, 3 + i] = states[j, 2 * k + 1, 3 + i]
     top = states[0, 2 * mdl.branch_body_count[0] + 1]
     th_top = _v(top, 3)
     r_c = _add(_add(_v(top, 0), r_ic), _cross(_hv(h_p, _sub(th_top, th_p)), r_ic))
     for i in range(3):
         plat_e[i] = r_c[i]
         plat_e[3 + i] = th_top[i]
+
+
+@_jit
+def _riccati_recover(mdl: KernelModel, ws: Workspace, states: Array, loads: Array,
+                     hinge_e: Array, body_e: Array) -> None:
+    """The Riccati pass's recovery: from the top loads in ws.sol down every branch.
+
+    At each point the map (x = S f + e, f) applied to the loads f gives the state
+    vector; f at the point below is :func:`_riccati_back` of f here. Each element's
+    Newmark maps (ws.y, ws.rc) are in the loads of its input point. The bottom pose comes
+    out exactly as prescribed (S_0 = 0, e_0 = x_0).
+    """
+    n = mdl.base_points.shape[0]
+    f = ws.ric_f
+    for j in range(n):
+        x = ws.sol[6 * ((j - 1) % n):6 * ((j - 1) % n) + 6]
+        nb = mdl.branch_body_count[j]
+        p_top = 2 * nb + 1
+        _apply_map(ws.z[j, p_top], x, states[j, p_top, :12])
+        for p in range(p_top - 1, -1, -1):
+            _riccati_back(ws.ric_lu[j, p], ws.ric_piv[j, p], ws.ric_mf[j, p],
+                          states[j, p + 1, 6:12], f)
+            _apply_map(ws.z[j, p], f, states[j, p, :12])
+        for i in range(6):
+            loads[j, i] = states[j, 0, 6 + i]
+        for k in range(nb + 1):
+            hn = mdl.branch_hinges[j, k]
+            _apply_map(ws.y[hn], states[j, 2 * k, 6:12], hinge_e[hn])
+        for k in range(nb):
+            bn = mdl.branch_bodies[j, k]
+            _apply_map(ws.rc[bn], states[j, 2 * k + 1, 6:12], body_e[bn, :3])
+            for i in range(3):
+                body_e[bn, 3 + i] = states[j, 2 * k + 1, 3 + i]
 
 
 @_jit
@@ -1005,9 +1151,10 @@ def result(ws: Workspace, buffer: int = 0) -> PassResult:
 
 
 def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: float,
-             base_pose: Array, actuator_forces: Array) -> PassResult:
-    """assembly.run_pass, compiled: one pass about ``est`` (for checks; allocates)."""
-    mdl, ws = kernel_model(data), workspace(data)
+             base_pose: Array, actuator_forces: Array, riccati: bool = False) -> PassResult:
+    """assembly.run_pass, compiled: one pass about ``est`` (for checks; allocates); with
+    ``riccati``, riccati.run_pass_riccati."""
+    mdl, ws = kernel_model(data, riccati), workspace(data)
     ws.states[0][...] = np.where(np.isnan(ws.states[0]), np.nan, est.states)
     ws.body_u[1][:, 3:] = est.body_theta
     ws.hinge_u[1][:, :3] = est.hinge_d
@@ -1024,13 +1171,19 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
 
 
 class Kernel:
-    """The compiled solver bound to one layout: its constants and work arrays."""
+    """The compiled solver bound to one layout: its constants and work arrays.
+
+    ``riccati``: every pass, of the time steps and of the statics, solves the boundary
+    problem by the Riccati sweep (``transfer="riccati"`` of simulation.Simulation)
+    instead of the product of the branch maps.
+    """
 
     OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED = OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED
 
-    def __init__(self, data: AssemblyData) -> None:
+    def __init__(self, data: AssemblyData, riccati: bool = False) -> None:
         self.data = data
-        self.model = kernel_model(data)
+        self.riccati = riccati
+        self.model = kernel_model(data, riccati)
         self.ws = workspace(data)
 
     def static(self, base_pose: Array, actuator_forces: Array, tolerance: float = 1e-13,

@@ -45,8 +45,9 @@ Array = NDArray[np.float64]
 BACKENDS = ("numba", "numpy")
 #: how a pass solves the boundary problem of the branches: "plain" multiplies each
 #: branch's transfer matrices (assembly.run_pass), "riccati" sweeps the Riccati relation
-#: along them (riccati.run_pass_riccati; numpy backend only), which stays accurate for
-#: long chains where the product loses every digit
+#: along them (riccati.run_pass_riccati; the compiled kernel has both), which stays
+#: accurate for long chains where the product loses every digit, and whose answer moves
+#: ~1e-9 of peak-to-peak, not ~1e-6, under a 1-ulp change of the input
 TRANSFERS = ("plain", "riccati")
 _PASSES = {"plain": run_pass, "riccati": run_pass_riccati}
 #: steps per compiled call in Simulation.run: bounds the precomputed arrays and sets how
@@ -214,8 +215,9 @@ class Simulation:
     backend : "numba" (compiled kernel) or "numpy" (the reference); default numba where
         it imports and every hinge law is uncoupled (diagonal), else numpy.
     transfer : "plain" (default, the product of each branch's transfer matrices) or
-        "riccati" (the Riccati sweep of :mod:`isolator_tmm.riccati`, for long chains;
-        numpy backend only, which it selects when backend is not given).
+        "riccati" (the Riccati sweep of :mod:`isolator_tmm.riccati`, for long chains and
+        answers reproducible to ~1e-9; on either backend, both in the time steps and in
+        the static start).
     """
 
     def __init__(self, model: IsolatorModel, base: BaseMotion | None = None,
@@ -223,10 +225,6 @@ class Simulation:
                  backend: str | None = None, transfer: str = "plain") -> None:
         if transfer not in TRANSFERS:
             raise ValueError(f"transfer = {transfer!r}: must be one of {', '.join(TRANSFERS)}")
-        if transfer == "riccati":
-            if backend == "numba":
-                raise ValueError("transfer 'riccati' runs on the numpy backend only")
-            backend = "numpy"
         self.transfer = transfer
         self.model = model
         self.layout = layout if layout is not None else build_layout(model)
@@ -255,7 +253,7 @@ class Simulation:
             kernel = _load_kernel()
             if kernel is None:
                 raise ValueError("backend 'numba' needs numba, which does not import here")
-            self._kernel = kernel.Kernel(self.data)
+            self._kernel = kernel.Kernel(self.data, riccati=transfer == "riccati")
         s = model.solver
         self.coefficients = NewmarkCoefficients(s.dt, s.beta, s.gamma)
         self.iterations = s.iterations
@@ -620,16 +618,18 @@ def simulate(model: IsolatorModel, base: BaseMotion | None = None,
 
 
 def static_equilibrium(model: IsolatorModel, base_pose: Array | None = None,
-                       layout: Layout | None = None, platform_wrench: Array | None = None
-                       ) -> dict[str, float]:
+                       layout: Layout | None = None, platform_wrench: Array | None = None,
+                       transfer: str = "plain") -> dict[str, float]:
     """Static equilibrium under gravity: the MODEL.md outputs (m, rad, N).
 
     platform_wrench : (6,) optional external dead load on the platform, inertial axes:
         force (N) at its centre of mass, then moment (N m).
+    transfer : as for :class:`Simulation` (the numpy pass: :func:`solve_static`).
     """
     layout = layout if layout is not None else build_layout(model)
     data = assembly_data(layout)
     pose = np.zeros(6) if base_pose is None else np.asarray(base_pose, dtype=float)
     forces = model_actuator_forces(model, data.n_branches)
-    res = solve_static(data, pose, forces, platform_wrench=platform_wrench)
+    res = solve_static(data, pose, forces, platform_wrench=platform_wrench,
+                       transfer=transfer)
     return outputs_of(data, res, np.zeros((len(data.hinge_frames), 6)), forces)

@@ -21,6 +21,7 @@ import math
 import numpy as np
 import pytest
 
+from isolator_tmm import simulation
 from isolator_tmm.assembly import Estimate, History, assembly_data, run_pass
 from isolator_tmm.excitation import HarmonicBaseMotion, StaticBase
 from isolator_tmm.layout import Branch, HingeSpec, Layout, RigidBodySpec, build_layout
@@ -102,7 +103,7 @@ def test_time_steps_of_a_long_chain_keep_newtons_law(n_bodies: int) -> None:
     layout = uniform_chain(n_bodies)
     model = IsolatorModel().with_solver(dt=1e-4)
     base = HarmonicBaseMotion((0.0, 0.0, 1e-3, 0.0, 0.0, 0.0), 2 * math.pi * 50.0)
-    sim = Simulation(model, base, layout=layout, transfer="riccati")
+    sim = Simulation(model, base, layout=layout, backend="numpy", transfer="riccati")
     total = (n_bodies + 1) * MASS
     for _ in range(3):
         out = sim.step()
@@ -195,6 +196,8 @@ def test_transfer_option_is_checked() -> None:
     model = IsolatorModel()
     with pytest.raises(ValueError, match="transfer"):
         Simulation(model, StaticBase(), transfer="scaled")
-    with pytest.raises(ValueError, match="numpy backend only"):
-        Simulation(model, StaticBase(), backend="numba", transfer="riccati")
-    assert Simulation(model, StaticBase(), transfer="riccati").backend == "numpy"
+    # both backends take it; the default backend is the usual one (numba where it imports)
+    assert Simulation(model, StaticBase(), backend="numpy",
+                      transfer="riccati").transfer == "riccati"
+    assert Simulation(model, StaticBase(), transfer="riccati").backend == \
+        simulation.default_backend()
