@@ -11,9 +11,10 @@ dt = 1e-4 s). For each N it prints
   chain's transfer matrices), of the same kernel on a chain with hinges ``--stiff``
   (1e4) times stiffer, which keeps the product's growth per body small enough to run to
   N = 1000 (timing only, to see the compiled cost per body), of the numpy path with the
-  plain transfer, and of the numpy path with the Riccati transfer
-  (:mod:`isolator_tmm.riccati`; the kernel has no Riccati form), and the Riccati time
-  per step and body;
+  plain transfer, of the compiled kernel with the Riccati transfer
+  (:mod:`isolator_tmm.riccati`, ``transfer="riccati"``), which runs on the real chain at
+  every N, and of the numpy path with the Riccati transfer, and the compiled and numpy
+  Riccati time per step and body;
 * the condition number of the equilibrated boundary system of one step's pass, plain
   (6 x 6 from the chain product) and Riccati (6 x 6 from the top relation x = S f + e);
 * the static deflection of the top against its closed form (the weight above each hinge
@@ -191,12 +192,13 @@ def run_chains(sizes: list[int], steps: int, numpy_steps: int, stiff: float
     model = IsolatorModel().with_solver(dt=DT)
     base = HarmonicBaseMotion((0.0, 0.0, 1e-3, 0.0, 0.0, 0.0), 2 * math.pi * 10.0)
     print("Serial chain of N bodies (N + 1 hinges), dt = 1e-4 s; times in us per step")
-    print(f"{'N':>5s} {'kernel':>9s} {'kern stf':>9s} {'np plain':>9s} {'np Ricc':>9s} "
-          f"{'Ricc/body':>9s} "
+    print(f"{'N':>5s} {'kernel':>9s} {'kern stf':>9s} {'kern Ric':>9s} {'kRic/body':>9s} "
+          f"{'np plain':>9s} {'np Ricc':>9s} {'Ricc/body':>9s} "
           f"{'cond pl':>9s} {'cond Ric':>9s} {'stat pl':>9s} {'stat Ric':>9s} "
           f"{'mom Ric':>9s}")
     out: dict[str, list[float]] = {k: [] for k in (
-        "kernel", "kernel_stiff", "numpy_plain", "numpy_riccati", "cond_plain", "cond_riccati",
+        "kernel", "kernel_stiff", "kernel_riccati", "numpy_plain", "numpy_riccati",
+        "cond_plain", "cond_riccati",
         "static_plain", "static_riccati", "momentum")}
     for n in sizes:
         layout = chain_layout(n)
@@ -217,24 +219,28 @@ def run_chains(sizes: list[int], steps: int, numpy_steps: int, stiff: float
                     n, stiffness=K * stiff), backend="numba"), steps, 10)
             except SimulationError:
                 t_s = float("nan")
+            t_kr = time_steps(Simulation(model, base, layout=layout, backend="numba",
+                                         transfer="riccati"), steps, 10)
             try:
                 t_p = time_steps(Simulation(model, base, layout=layout, backend="numpy"),
                                  numpy_steps, 1)
             except SimulationError:
                 t_p = float("nan")
-        sim_r = Simulation(model, base, layout=layout, transfer="riccati")
+        sim_r = Simulation(model, base, layout=layout, backend="numpy", transfer="riccati")
         t_r = time_steps(sim_r, numpy_steps, 1)
         mom = momentum_residual(sim_r) if math.isfinite(t_r) else float("nan")
-        row = (t_k, t_s, t_p, t_r, cond_p, cond_r, err_p, err_r, mom)
+        row = (t_k, t_s, t_kr, t_p, t_r, cond_p, cond_r, err_p, err_r, mom)
         for key, value in zip(out, row, strict=True):
             out[key].append(value)
         print(f"{n:5d} {fmt(t_k * 1e6, '.1f', 9)} {fmt(t_s * 1e6, '.1f', 9)} "
+              f"{fmt(t_kr * 1e6, '.1f', 9)} {fmt(t_kr / n * 1e6, '.2f', 9)} "
               f"{fmt(t_p * 1e6, '.0f', 9)} "
               f"{fmt(t_r * 1e6, '.0f', 9)} {fmt(t_r / n * 1e6, '.1f', 9)} "
               f"{cond_p:9.2e} {cond_r:9.2e} {fmt(err_p, '.1e', 9)} {fmt(err_r, '.1e', 9)} "
               f"{fmt(mom, '.1e', 9)}")
     for key, label in (("kernel", "kernel, plain"),
                        ("kernel_stiff", f"kernel, plain, hinges x{stiff:g} (timing only)"),
+                       ("kernel_riccati", "kernel, Riccati"),
                        ("numpy_plain", "numpy, plain"),
                        ("numpy_riccati", "numpy, Riccati")):
         ok = [n for n, t in zip(sizes, out[key], strict=True) if math.isfinite(t)]
@@ -246,16 +252,20 @@ def run_chains(sizes: list[int], steps: int, numpy_steps: int, stiff: float
 
 def run_legs(legs: list[int], steps: int, numpy_steps: int) -> dict[str, list[float]]:
     print("\nPlatform on n legs (3-UPU legs at equal angles), dt = 1e-4 s; us per step")
-    print(f"{'legs':>5s} {'kernel':>9s} {'np plain':>9s} {'np Ricc':>9s} {'cond pl':>9s}")
-    out: dict[str, list[float]] = {"kernel": [], "numpy_plain": [], "numpy_riccati": []}
+    print(f"{'legs':>5s} {'kernel':>9s} {'kern Ric':>9s} {'np plain':>9s} {'np Ricc':>9s} "
+          f"{'cond pl':>9s}")
+    out: dict[str, list[float]] = {"kernel": [], "kernel_riccati": [], "numpy_plain": [],
+                                   "numpy_riccati": []}
     for n in legs:
         model = legs_model(n, DT)
         layout = build_layout(model)
         base = HarmonicBaseMotion((0.0, 0.0, 1e-3, 0.0, 0.0, 0.0), 2 * math.pi * 10.0)
         t_k = time_steps(Simulation(model, base, layout=layout, backend="numba"), steps, 10)
+        t_kr = time_steps(Simulation(model, base, layout=layout, backend="numba",
+                                     transfer="riccati"), steps, 10)
         t_p = time_steps(Simulation(model, base, layout=layout, backend="numpy"),
                          numpy_steps, 1)
-        sim_r = Simulation(model, base, layout=layout, transfer="riccati")
+        sim_r = Simulation(model, base, layout=layout, backend="numpy", transfer="riccati")
         t_r = time_steps(sim_r, numpy_steps, 1)
         res = sim_r.last
         data = sim_r.data
@@ -266,11 +276,13 @@ def run_legs(legs: list[int], steps: int, numpy_steps: int) -> dict[str, list[fl
                        np.zeros(6), np.zeros(6))
         cond = run_pass(data, est, hist, 4.0 / DT**2, 2.0 / DT, np.zeros(6), np.zeros(n),
                         with_condition=True).condition
-        for key, value in zip(out, (t_k, t_p, t_r), strict=True):
+        for key, value in zip(out, (t_k, t_kr, t_p, t_r), strict=True):
             out[key].append(value)
-        print(f"{n:5d} {fmt(t_k * 1e6, '.1f', 9)} {fmt(t_p * 1e6, '.0f', 9)} "
+        print(f"{n:5d} {fmt(t_k * 1e6, '.1f', 9)} {fmt(t_kr * 1e6, '.1f', 9)} "
+              f"{fmt(t_p * 1e6, '.0f', 9)} "
               f"{fmt(t_r * 1e6, '.0f', 9)} {cond:9.2e}")
-    for key, label in (("kernel", "kernel"), ("numpy_plain", "numpy, plain"),
+    for key, label in (("kernel", "kernel"), ("kernel_riccati", "kernel, Riccati"),
+                       ("numpy_plain", "numpy, plain"),
                        ("numpy_riccati", "numpy, Riccati")):
         print(f"cost ~ legs^{exponent([float(n) for n in legs], out[key]):.2f} ({label})")
     return out
@@ -288,6 +300,7 @@ def plot(path: Path, sizes: list[int], chains: dict[str, list[float]], legs: lis
     n = np.array(sizes, dtype=float)
     styles = (("kernel", "kernel, plain transfer", "o-"),
               ("kernel_stiff", "kernel, plain, stiff hinges (timing)", "D-"),
+              ("kernel_riccati", "kernel, Riccati transfer", "v-"),
               ("numpy_plain", "numpy, plain transfer", "s-"),
               ("numpy_riccati", "numpy, Riccati transfer", "^-"))
     for key, label, style in styles:

@@ -2,10 +2,13 @@
 
     python benchmarks/bench_step.py [--steps 5000] [--numpy-steps 200] [--repeat 3]
                                     [--t-end 10] [--exudyn-t-end 1] [--cold]
+                                    [--transfer plain|riccati|both]
 
 Prints, for the paper's case at dt = 1e-4 s, measured in one run (the machine is shared,
 so only figures of one run compare): microseconds per step of the numba and numpy
-backends side by side, the floating-point operations of one compiled step (counted by
+backends side by side (``--transfer``: with the plain product, the Riccati sweep, or
+both, each on the 3-UPU and on the hexapod preset), the floating-point operations of one
+compiled step (counted by
 running the kernel's own Python source on counting numbers, see :func:`count_flops`), the
 resulting GFLOP/s, the wall time of a whole ``isolator-tmm simulate --t-end 10 --out
 x.csv`` process with a warm numba cache (``python -m isolator_tmm`` where the console
@@ -33,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from isolator_tmm import kernel
+from isolator_tmm.description import preset_model
 from isolator_tmm.model import IsolatorModel
 from isolator_tmm.simulation import Simulation
 
@@ -118,10 +122,12 @@ def count_flops(sim: Simulation, steps: int = 1) -> Counter[str]:
 
 
 # ------------------------------------------------------------------------ timing
-def us_per_step(backend: str, steps: int, repeat: int) -> float:
-    """Best of ``repeat`` runs of ``steps`` steps of the paper's case, microseconds."""
-    model = IsolatorModel().with_solver(dt=1e-4)
-    sim = Simulation(model, backend=backend)
+def us_per_step(backend: str, steps: int, repeat: int, transfer: str = "plain",
+                preset: str = "3upu") -> float:
+    """Best of ``repeat`` runs of ``steps`` steps of a preset model at dt = 1e-4 s
+    (default the paper's case), microseconds."""
+    model = preset_model(preset).with_solver(dt=1e-4)
+    sim = Simulation(model, backend=backend, transfer=transfer)
     sim.run(t_end=sim.time + 10 * 1e-4)      # compile (or load) outside the timing
     best = math.inf
     for _ in range(repeat):
@@ -178,21 +184,29 @@ def main() -> None:
                         help="simulated s for the Exudyn comparison (0: skip)")
     parser.add_argument("--cold", action="store_true",
                         help="also time a start with an empty numba cache")
+    parser.add_argument("--transfer", choices=("plain", "riccati", "both"), default="both",
+                        help="boundary solve of the timed passes (default both)")
     args = parser.parse_args()
 
-    t_numba = us_per_step("numba", args.steps, args.repeat)
-    t_numpy = us_per_step("numpy", args.numpy_steps, args.repeat)
-    sim = Simulation(IsolatorModel().with_solver(dt=1e-4))
-    sim.run(t_end=0.01)                       # a state in motion, not the static one
-    ops = count_flops(sim)
-    flops = ops["arith"] + ops["sqrt"]
-    print("paper case, dt = 1e-4 s, 2 passes per step")
-    print(f"{'backend':10s} {'us/step':>10s} {'x numba':>9s}")
-    print(f"{'numba':10s} {t_numba:10.2f} {1.0:9.1f}")
-    print(f"{'numpy':10s} {t_numpy:10.1f} {t_numpy / t_numba:9.1f}")
-    print(f"floating-point operations per compiled step: {flops} (+ - * / and sqrt; "
-          f"plus {ops['transcendental']} sin/cos/atan2/asin/hypot calls)")
-    print(f"numba: {flops / (t_numba * 1e-6) / 1e9:.2f} GFLOP/s")
+    transfers = ("plain", "riccati") if args.transfer == "both" else (args.transfer,)
+    print("dt = 1e-4 s, 2 passes per step; us per step, best of "
+          f"{args.repeat} (all figures of this run)")
+    print(f"{'model':8s} {'transfer':9s} {'numba':>9s} {'numpy':>9s} {'numpy/numba':>12s}")
+    for preset in ("3upu", "hexapod"):
+        for transfer in transfers:
+            t_nb = us_per_step("numba", args.steps, args.repeat, transfer, preset)
+            t_np = us_per_step("numpy", args.numpy_steps, args.repeat, transfer, preset)
+            print(f"{preset:8s} {transfer:9s} {t_nb:9.2f} {t_np:9.1f} {t_np / t_nb:12.1f}")
+    for transfer in transfers:
+        sim = Simulation(IsolatorModel().with_solver(dt=1e-4), transfer=transfer)
+        sim.run(t_end=0.01)                   # a state in motion, not the static one
+        ops = count_flops(sim)
+        flops = ops["arith"] + ops["sqrt"]
+        t_nb = us_per_step("numba", args.steps, args.repeat, transfer)
+        print(f"3upu {transfer}: floating-point operations per compiled step: {flops} "
+              f"(+ - * / and sqrt; plus {ops['transcendental']} sin/cos/atan2/asin/hypot "
+              f"calls); {flops / (t_nb * 1e-6) / 1e9:.2f} GFLOP/s")
+    print("(the process below runs the CLI's default, the plain transfer)")
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     with tempfile.TemporaryDirectory() as tmp:
