@@ -1,0 +1,72 @@
+"""How far round-off moves the answer: the solver's reproducibility floor.
+
+    python benchmarks/bench_roundoff.py [--model 3upu|hexapod] [--t-end 0.05]
+
+Runs the paper's base motion twice per solver variant, the second time with the base
+amplitude one unit in the last place larger (0.01 m -> 0.01 (1 + 2^-52) m), and prints
+the largest change of each output group after 20 ms as a fraction of its peak-to-peak.
+A change of 1 ulp in an input is below anything physical; what it moves is what round-off
+moves, so this is the floor below which no two implementations can be expected to agree
+(and the reason a claim such as "the same results to 1e-9" can be checked at all).
+Variants: the numpy and the compiled (numba) backend, each with the plain transfer (the
+product of the branch matrices) and the Riccati sweep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from isolator_tmm.description import PRESET_NAMES, preset_model
+from isolator_tmm.excitation import paper_base_motion
+from isolator_tmm.simulation import Simulation
+
+SETTLE_S = 0.02
+GROUPS = {
+    "positions": lambda n: n in ("platform_x", "platform_y", "platform_z"),
+    "rotations": lambda n: n in ("platform_rx", "platform_ry", "platform_rz"),
+    "strokes": lambda n: n.endswith("_stroke"),
+    "forces": lambda n: n.endswith("_force"),
+}
+
+
+def _run(model, backend: str, transfer: str, amplitude: float) -> tuple[list[str], np.ndarray]:
+    sim = Simulation(model, paper_base_motion(amplitude=amplitude), backend=backend,
+                     transfer=transfer)
+    res = sim.run()
+    return res.names, res.as_array()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", choices=PRESET_NAMES, default="3upu")
+    parser.add_argument("--t-end", type=float, default=0.05)
+    args = parser.parse_args()
+    model = preset_model(args.model).with_solver(t_end=args.t_end, output_interval=1e-4)
+    bumped = 0.01 * (1.0 + 2.0**-52)
+    print(f"{args.model}, paper base motion, t = 0..{args.t_end:g} s, dt = "
+          f"{model.solver.dt:g} s; change after {SETTLE_S * 1e3:g} ms from 1 ulp more base "
+          "amplitude, fraction of peak-to-peak")
+    print(f"{'backend':8s} {'transfer':9s} " + " ".join(f"{g:>10s}" for g in GROUPS)
+          + f" {'worst':>10s}  worst output        wall s")
+    for backend in ("numpy", "numba"):
+        for transfer in ("plain", "riccati"):
+            start = time.perf_counter()
+            names, a = _run(model, backend, transfer, 0.01)
+            _, b = _run(model, backend, transfer, bumped)
+            wall = time.perf_counter() - start
+            keep = a[:, 0] >= SETTLE_S
+            cols = names
+            ptp = np.ptp(a[keep, 1:], axis=0)
+            rel = np.abs(a[keep, 1:] - b[keep, 1:]).max(axis=0) / np.where(ptp > 0, ptp, 1)
+            cells = [max(r for r, n in zip(rel, cols, strict=True) if pick(n))
+                     for pick in GROUPS.values()]
+            worst = int(np.argmax(rel))
+            print(f"{backend:8s} {transfer:9s} " + " ".join(f"{c:10.2e}" for c in cells)
+                  + f" {rel[worst]:10.2e}  {cols[worst]:18s} {wall:7.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
