@@ -152,14 +152,14 @@ def exudyn_ratio(t_end: float, repeat: int) -> tuple[float, float] | None:
     except ImportError:
         return None
     from isolator_tmm.excitation import paper_base_motion
-    from isolator_tmm.layout import three_upu_layout
+    from isolator_tmm.layout import build_layout
     from isolator_tmm.simulation import simulate
 
     model = IsolatorModel().with_solver(dt=1e-4, t_end=t_end)
     t_exu = t_tmm = math.inf
     for _ in range(repeat):
         start = time.perf_counter()
-        simulate_exudyn(three_upu_layout(model), paper_base_motion(), t_end=t_end, dt=1e-4,
+        simulate_exudyn(build_layout(model), paper_base_motion(), t_end=t_end, dt=1e-4,
                         output_interval=1e-3)
         t_exu = min(t_exu, time.perf_counter() - start)
         start = time.perf_counter()
