@@ -1,7 +1,7 @@
 """Wall time of a batched parameter sweep of the paper's run, and its equality to single runs.
 
     python benchmarks/bench_batch.py [--cases 1000] [--workers N] [--t-end 1.0]
-                                     [--check 3] [--chunk-size C]
+                                     [--check 3] [--chunk-size C] [--model 3upu|hexapod]
 
 Draws --cases parameter sets (motor.k_axial, motor.c_axial, lower_hinge.k_rotation[0],
 excitation.amplitude, excitation.frequency) from a fixed seed, runs them with
@@ -19,16 +19,19 @@ import time
 import numpy as np
 
 from isolator_tmm.batch import case_setup, chunks, default_workers, run_batch
-from isolator_tmm.model import IsolatorModel
+from isolator_tmm.description import PRESET_NAMES, preset_model
 from isolator_tmm.simulation import simulate
 
 
-def sample_cases(n: int, seed: int = 0) -> list[dict[str, float]]:
-    """n parameter sets drawn uniformly from engineering ranges (a fixed seed)."""
+def sample_cases(n: int, seed: int = 0, hinge: bool = True) -> list[dict[str, float]]:
+    """n parameter sets drawn uniformly from engineering ranges (a fixed seed); hinge:
+    also the 3-UPU's lower hinge bending stiffness."""
     rng = np.random.default_rng(seed)
     ranges = {"motor.k_axial": (3000.0, 72500.0), "motor.c_axial": (0.0, 200.0),
               "lower_hinge.k_rotation[0]": (5.0, 20.0),
               "excitation.amplitude": (0.005, 0.015), "excitation.frequency": (2.0, 20.0)}
+    if not hinge:
+        del ranges["lower_hinge.k_rotation[0]"]
     draws = {k: rng.uniform(lo, hi, n) for k, (lo, hi) in ranges.items()}
     return [{k: float(v[i]) for k, v in draws.items()} for i in range(n)]
 
@@ -40,10 +43,11 @@ def main() -> None:
     parser.add_argument("--t-end", type=float, default=1.0)
     parser.add_argument("--check", type=int, default=3, help="cases rerun alone")
     parser.add_argument("--chunk-size", type=int, default=None)
+    parser.add_argument("--model", choices=PRESET_NAMES, default="3upu")
     args = parser.parse_args()
 
-    model = IsolatorModel().with_solver(t_end=args.t_end)
-    cases = sample_cases(args.cases)
+    model = preset_model(args.model).with_solver(t_end=args.t_end)
+    cases = sample_cases(args.cases, hinge=model.layout is None)
     workers = args.workers or default_workers()
     steps = int(round(args.t_end / model.solver.dt))
     tasks = chunks(len(cases), workers, args.chunk_size)

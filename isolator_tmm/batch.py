@@ -50,7 +50,7 @@ from numpy.typing import NDArray
 from .excitation import BaseMotion, paper_base_motion
 from .io import write_text_atomic
 from .layout import output_names
-from .model import SECTIONS, IsolatorModel, ModelError, validate
+from .model import PARAMETRIC, SECTIONS, IsolatorModel, ModelError, validate
 
 Array = NDArray[np.float64]
 
@@ -187,6 +187,9 @@ def case_setup(case: Mapping[str, Any], model: IsolatorModel | None = None
         if section == "excitation":
             excitation[key] = _check_excitation(key, value)
             continue
+        if model.layout is not None and section in PARAMETRIC:
+            raise ModelError(f"{key}: [{section}] belongs to the parametric 3-UPU; this "
+                             f"model's [layout] ('{model.name}') has its own")
         part = getattr(model, section)
         current = getattr(part, name)
         if index is not None:

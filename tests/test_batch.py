@@ -221,3 +221,18 @@ def test_dask_local_cluster_gives_the_same_numbers(pooled: BatchResult) -> None:
     assert list(result.parameters) == list(AXES)
     assert np.array_equal(result.outputs, pooled.outputs[:4])
     assert_equal_to_single_runs(result, cases)
+
+
+def test_hexapod_batch_equals_its_single_runs_and_refuses_3upu_sections() -> None:
+    from isolator_tmm.description import preset_model
+
+    model = preset_model("hexapod").with_solver(t_end=0.01)
+    cases = grid({"motor.k_axial": [5000.0, 9830.0]})
+    result = run_batch(cases, model, workers=1)
+    assert result.names[-9:-3] == [f"branch{i}_force" for i in range(1, 7)]
+    for i, case in enumerate(cases):
+        single = simulate(*case_setup(case, model))
+        np.testing.assert_array_equal(single.outputs["branch6_force"],
+                                      result.output("branch6_force")[i])
+    with pytest.raises(ModelError, match=r"lower_hinge.*parametric 3-UPU"):
+        case_setup({"lower_hinge.k_rotation[0]": 5.0}, model)
