@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
 import pytest
 
 from isolator_tmm.model import IsolatorModel
@@ -40,3 +43,22 @@ def assert_one_line_error(err: str, *needles: str) -> None:
     assert "Traceback" not in err
     for needle in needles:
         assert needle in lines[0], lines[0]
+
+
+def next_pass_arguments(sim: Any) -> tuple:
+    """The arguments of the first pass of a Simulation's next step (numpy path), so that
+    one pass of two implementations can be compared on the same input."""
+    from isolator_tmm.assembly import Estimate, History
+    from isolator_tmm.newmark import newmark_history, newmark_predictor
+
+    c, st = sim.coefficients, sim.state
+    body_b, body_h = newmark_history(c, *np.moveaxis(st.body, 1, 0))
+    _, hinge_h = newmark_history(c, *np.moveaxis(st.hinge, 1, 0))
+    plat_b, plat_h = newmark_history(c, *st.platform)
+    body_p = newmark_predictor(c, *np.moveaxis(st.body, 1, 0))
+    hinge_p = newmark_predictor(c, *np.moveaxis(st.hinge, 1, 0))
+    est = Estimate(sim.last.states, body_p[:, 3:], hinge_p[:, :3], hinge_p[:, 3:],
+                   newmark_predictor(c, *st.platform)[3:])
+    hist = History(body_b, body_h, hinge_h, plat_b, plat_h)
+    t = sim.time + c.dt
+    return (sim.data, est, hist, c.a0, c.a1, sim.base.pose(t), sim._forces(t))

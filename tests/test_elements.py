@@ -55,6 +55,19 @@ def jacobian(fun, z: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
     return jac
 
 
+def _check_hinge(law, z, frame0, k, c, a1, h, out, d, phi) -> None:
+    """The hinge's transfer matrix reproduces the plainly written map (law) at z, its
+    Jacobian equals the map's finite differences, and it recovers the deformation."""
+    lin = el.hinge_linearisation(frame0, k, c, a1, h, z, d, phi, 2.5)
+    u = el.hinge_transfer_matrix(lin)
+    np.testing.assert_allclose(u @ z, out, rtol=0, atol=1e-12)
+    fd = jacobian(lambda zz: law(zz, frame0, k, c, a1, h, 2.5)[0], z)
+    np.testing.assert_allclose(u[:, :12], fd, rtol=1e-5, atol=1e-8 * np.abs(fd).max())
+    d_rec, phi_rec = el.hinge_deformation(lin, z)
+    np.testing.assert_allclose(np.concatenate([d_rec, phi_rec]), np.concatenate([d, phi]),
+                               atol=1e-14)
+
+
 @pytest.mark.parametrize("a1", [0.0, A1])
 def test_hinge_matrix_is_the_jacobian_of_the_hinge_law(a1: float) -> None:
     frame0 = random_frame()
@@ -64,14 +77,7 @@ def test_hinge_matrix_is_the_jacobian_of_the_hinge_law(a1: float) -> None:
     z = np.concatenate([RNG.normal(size=3) * 0.1, RNG.normal(size=3) * 0.2,
                         RNG.normal(size=3), RNG.normal(size=3) * 10, [1.0]])
     out, d, phi = hinge_map(z, frame0, k, c, a1, h, 2.5)
-    lin = el.hinge_linearisation(frame0, k, c, a1, h, z, d, phi, 2.5)
-    u = el.hinge_transfer_matrix(lin)
-    np.testing.assert_allclose(u @ z, out, rtol=0, atol=1e-12)
-    fd = jacobian(lambda zz: hinge_map(zz, frame0, k, c, a1, h, 2.5)[0], z)
-    np.testing.assert_allclose(u[:, :12], fd, rtol=1e-5, atol=1e-8 * np.abs(fd).max())
-    d_rec, phi_rec = el.hinge_deformation(lin, z)
-    np.testing.assert_allclose(np.concatenate([d_rec, phi_rec]), np.concatenate([d, phi]),
-                               atol=1e-14)
+    _check_hinge(hinge_map, z, frame0, k, c, a1, h, out, d, phi)
 
 
 def coupled_hinge_map(z: np.ndarray, frame0, k, c, a1, h, f_act):  # type: ignore[no-untyped-def]
@@ -118,14 +124,7 @@ def test_coupled_hinge_matrix_is_the_jacobian_of_the_hinge_law(a1: float) -> Non
     diag_out = coupled_hinge_map(z, frame0, np.diag(np.diag(k)), np.diag(np.diag(c)), a1,
                                  h, 2.5)[0]
     assert np.abs(diag_out[:6] - out[:6]).max() > 1e-2 * np.abs(out[:3] - z[:3]).max()
-    lin = el.hinge_linearisation(frame0, k, c, a1, h, z, d, phi, 2.5)
-    u = el.hinge_transfer_matrix(lin)
-    np.testing.assert_allclose(u @ z, out, rtol=0, atol=1e-12)
-    fd = jacobian(lambda zz: coupled_hinge_map(zz, frame0, k, c, a1, h, 2.5)[0], z)
-    np.testing.assert_allclose(u[:, :12], fd, rtol=1e-5, atol=1e-8 * np.abs(fd).max())
-    d_rec, phi_rec = el.hinge_deformation(lin, z)
-    np.testing.assert_allclose(np.concatenate([d_rec, phi_rec]), np.concatenate([d, phi]),
-                               atol=1e-14)
+    _check_hinge(coupled_hinge_map, z, frame0, k, c, a1, h, out, d, phi)
 
 
 def test_diagonal_matrix_law_gives_the_uncoupled_hinge() -> None:

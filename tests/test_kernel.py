@@ -29,14 +29,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import next_pass_arguments
 from test_closed_form import single_hinge_layout
 
 from isolator_tmm import simulation
-from isolator_tmm.assembly import Estimate, History, run_pass
+from isolator_tmm.assembly import run_pass
 from isolator_tmm.excitation import BaseMotion, HarmonicBaseMotion
 from isolator_tmm.layout import Branch, Layout, build_layout, cylinder
 from isolator_tmm.model import Geometry, IsolatorModel, Motor
-from isolator_tmm.newmark import newmark_history, newmark_predictor
 from isolator_tmm.simulation import Simulation, SimulationError, solve_static
 
 kernel = pytest.importorskip("isolator_tmm.kernel")
@@ -114,17 +114,7 @@ def test_one_pass_matches_assembly_run_pass(case: str) -> None:
         sim = Simulation(model, layout=layout, backend="numpy")
     for _ in range(30):
         sim.step()
-    c, st = sim.coefficients, sim.state
-    body_b, body_h = newmark_history(c, *np.moveaxis(st.body, 1, 0))
-    _, hinge_h = newmark_history(c, *np.moveaxis(st.hinge, 1, 0))
-    plat_b, plat_h = newmark_history(c, *st.platform)
-    body_p = newmark_predictor(c, *np.moveaxis(st.body, 1, 0))
-    hinge_p = newmark_predictor(c, *np.moveaxis(st.hinge, 1, 0))
-    est = Estimate(sim.last.states, body_p[:, 3:], hinge_p[:, :3], hinge_p[:, 3:],
-                   newmark_predictor(c, *st.platform)[3:])
-    hist = History(body_b, body_h, hinge_h, plat_b, plat_h)
-    t = sim.time + c.dt
-    args = (sim.data, est, hist, c.a0, c.a1, sim.base.pose(t), sim._forces(t))
+    args = next_pass_arguments(sim)
     ref, got = run_pass(*args), kernel.run_pass(*args)
     np.testing.assert_array_equal(np.isnan(got.states), np.isnan(ref.states))
     for name in ("body_u", "hinge_u", "platform_u", "bottom_loads", "states"):

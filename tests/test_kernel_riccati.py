@@ -33,13 +33,12 @@ import math
 
 import numpy as np
 import pytest
+from conftest import next_pass_arguments
 from test_riccati import MASS, G, K, uniform_chain
 
-from isolator_tmm.assembly import Estimate, History
 from isolator_tmm.description import preset_model
 from isolator_tmm.excitation import HarmonicBaseMotion, StaticBase, paper_base_motion
 from isolator_tmm.model import IsolatorModel
-from isolator_tmm.newmark import newmark_history, newmark_predictor
 from isolator_tmm.riccati import run_pass_riccati
 from isolator_tmm.simulation import Simulation, SimulationError, solve_static
 
@@ -100,17 +99,7 @@ def test_one_pass_matches_run_pass_riccati() -> None:
     sim = Simulation(paper_model(), backend="numpy", transfer="riccati")
     for _ in range(30):
         sim.step()
-    c, st = sim.coefficients, sim.state
-    body_b, body_h = newmark_history(c, *np.moveaxis(st.body, 1, 0))
-    _, hinge_h = newmark_history(c, *np.moveaxis(st.hinge, 1, 0))
-    plat_b, plat_h = newmark_history(c, *st.platform)
-    body_p = newmark_predictor(c, *np.moveaxis(st.body, 1, 0))
-    hinge_p = newmark_predictor(c, *np.moveaxis(st.hinge, 1, 0))
-    est = Estimate(sim.last.states, body_p[:, 3:], hinge_p[:, :3], hinge_p[:, 3:],
-                   newmark_predictor(c, *st.platform)[3:])
-    hist = History(body_b, body_h, hinge_h, plat_b, plat_h)
-    t = sim.time + c.dt
-    args = (sim.data, est, hist, c.a0, c.a1, sim.base.pose(t), sim._forces(t))
+    args = next_pass_arguments(sim)
     ref, got = run_pass_riccati(*args), kernel.run_pass(*args, riccati=True)
     np.testing.assert_array_equal(np.isnan(got.states), np.isnan(ref.states))
     # measured 6e-15 .. 6e-11 of each quantity's largest value
