@@ -47,7 +47,7 @@ import os
 import re
 import sys
 import tempfile
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -234,32 +234,74 @@ def _type_key(value: Any) -> Any:
 
 
 def _call_compiled_directly(module: ModuleType, name: str) -> None:
-    """Route calls of the numba function module.name past numba's argument typing.
+    """Route calls of the numba function module.name past numba's argument typing where
+    that typing would fall back to Python.
 
     numba caches the type of an argument by a fingerprint that, for a tuple, holds its
     items only, not its class, and keeps the first type seen per fingerprint for the whole
     process. The kernel's named tuples have the same items in every copy of the kernel,
     so in a process that ran another copy first (the host's isolator_tmm, another build
     of this FMU) every call here would miss its compiled code and be typed in Python:
-    0.4 ms a call, three times the compiled steps of a 1 ms communication step. Here the
-    compiled entry point is looked up once per combination of argument types (_type_key)
-    and then called as numba's dispatcher would call it.
+    0.4 ms a call, twice the compiled steps of a 1 ms communication step. numba's
+    dispatcher then calls the ``_compile_for_args`` method of its class, which is how the
+    calls below find out.
+
+    Until one of them settles it, calls go to the dispatcher with that method counted for
+    the call. One that does not reach it shows that numba's own typing finds the compiled
+    code (the fingerprints are this copy's, for good): module.name becomes the dispatcher
+    again, at no cost per call (the lookup below costs 5 us a call, more than numba's
+    typing in C). One that reaches it although its argument types were seen before shows
+    a clash: from then on the compiled entry point is looked up once per combination of
+    argument types (_type_key) and called as numba's dispatcher would call it.
     """
     dispatcher = getattr(module, name)
     typeof = importlib.import_module("numba").typeof  # imported: the kernel is loaded
     entries: dict[tuple[Any, ...], Callable[..., Any]] = {}
+    seen: set[tuple[Any, ...]] = set()
+    clash = [False]
+    cls = type(dispatcher)
+
+    def entry_of(args: tuple[Any, ...], key: tuple[Any, ...]) -> None:
+        try:
+            signature = tuple(typeof(a) for a in args)
+            entries[key] = dispatcher.overloads[signature].entry_point
+        except (AttributeError, KeyError):  # another numba: its dispatcher every time
+            pass
+
+    def probe(args: tuple[Any, ...], key: tuple[Any, ...]) -> Any:
+        fallback = getattr(cls, "_compile_for_args", None)
+        if fallback is None:  # another numba: its dispatcher as it is
+            setattr(module, name, dispatcher)
+            return dispatcher(*args)
+        typed: list[Any] = []
+
+        def counted(self: Any, *a: Any, **k: Any) -> Any:
+            if self is dispatcher:
+                typed.append(None)
+            return fallback(self, *a, **k)
+
+        cls._compile_for_args = counted
+        try:
+            result = dispatcher(*args)  # types the arguments; loads or compiles the code
+        finally:
+            cls._compile_for_args = fallback
+        if not typed:  # numba's typing found the compiled code
+            setattr(module, name, dispatcher)
+        elif key in seen:  # typed in Python again: another copy owns the fingerprints
+            clash[0] = True
+            entry_of(args, key)
+        seen.add(key)
+        return result
 
     def call(*args: Any) -> Any:
         key = tuple(_type_key(a) for a in args)
         entry = entries.get(key)
         if entry is not None:
             return entry(*args)
-        result = dispatcher(*args)  # types the arguments; loads or compiles the code
-        try:
-            signature = tuple(typeof(a) for a in args)
-            entries[key] = dispatcher.overloads[signature].entry_point
-        except (AttributeError, KeyError):  # another numba: its dispatcher every time
-            pass
+        if not clash[0]:
+            return probe(args, key)
+        result = dispatcher(*args)  # new argument types: loads or compiles the code
+        entry_of(args, key)
         return result
 
     call.__wrapped__ = dispatcher  # type: ignore[attr-defined]  # numba's, for inspection
@@ -481,6 +523,31 @@ def _hermite(s: float, order: int) -> tuple[float, float, float, float]:
     return (12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2)
 
 
+def _segment_matrix(span: float, back: float, cubic: bool) -> Array:
+    """(5, 4) matrix from the rows (p_prev, p_a, p_b, m_a) of a segment to its polynomial
+    (rows s^3, s^2, s, 1) and end slope m_b (row 4).
+
+    span : t_b - t_a, the segment's length; back : t_a - t_prev, the one before it.
+    Cubic: m_b is the second-order backward difference over t_prev, t_a, t_b and the
+    Hermite nodes (p_a, span m_a, p_b, span m_b) go through _HERMITE_TO_MONOMIAL. Linear:
+    the straight line from p_a to p_b, m_b its slope.
+    """
+    if not cubic:
+        return np.array([[0.0, 0.0, 0.0, 0.0],
+                         [0.0, 0.0, 0.0, 0.0],
+                         [0.0, -1.0, 1.0, 0.0],
+                         [0.0, 1.0, 0.0, 0.0],
+                         [0.0, -1.0 / span, 1.0 / span, 0.0]])
+    a, b = span, back
+    slope = np.array([a / (b * (a + b)), -(a + b) / (a * b), (2 * a + b) / (a * (a + b)),
+                      0.0])
+    nodes = np.array([[0.0, 1.0, 0.0, 0.0],
+                      [0.0, 0.0, 0.0, span],
+                      [0.0, 0.0, 1.0, 0.0],
+                      list(span * slope)])
+    return np.vstack([_HERMITE_TO_MONOMIAL @ nodes, slope])
+
+
 class InputCurve:
     """The curve the solver samples between the values received at communication points.
 
@@ -510,39 +577,74 @@ class InputCurve:
         self.start_rate2 = np.array(rate2, dtype=float)
         self.t_prev: float | None = None   # time and value of the node before t_a
         self.p_prev: Array | None = None
-        # the segment as a polynomial in s, for evaluate_many: rows s^3, s^2, s, 1
-        self.poly = np.zeros((4, len(self.p_b)))
-        self.poly[3] = self.p_b
+        # the segment: the rows (p_prev, p_a, p_b, m_a) and _segment_matrix of its spans
+        # (before the first step: the constant p_b), its polynomial when asked for
+        self._rows = np.zeros((4, len(self.p_b)))
+        self._rows[1:3] = self.p_b
+        self._segment = _segment_matrix(1.0, 1.0, cubic=False)
+        self._poly: Array | None = None
+        #: span, span of the step before and _segment_matrix of the last segment
+        self._matrix: tuple[float, float, Array] = (math.nan, math.nan, self._segment)
+        #: the powers last passed to advance, the segment matrix, the product advance uses
+        self._sampled: tuple[Array | None, Array, Array] = (None, self._segment,
+                                                            self._segment)
 
-    def advance(self, t_end: float, value: Array) -> None:
-        """Start the segment from the current end (t_b) to the new value at t_end."""
-        value = np.array(value, dtype=float)
+    @property
+    def poly(self) -> Array:
+        """(4, width) the segment as a polynomial in s: rows s^3, s^2, s, 1."""
+        if self._poly is None:
+            self._poly = self._segment[:4].dot(self._rows)
+        return self._poly
+
+    def advance(self, t_end: float, value: Sequence[float] | Array,
+                powers: Array | None = None) -> Array | None:
+        """Start the segment from the current end (t_b) to the new value at t_end.
+
+        powers : (k, 4) powers s^3, s^2, s, 1 of the segment parameter (self.powers), or
+            None. Returns the (k, width) values of the new segment there (evaluate_many),
+            or None.
+
+        The segment's polynomial and end slope are linear in the rows (p_prev, p_a, value,
+        m_a): the values at the powers and the end slope come from one small matrix
+        product, with a matrix that depends only on the spans (_segment_matrix, kept while
+        the spans stay the same) and the powers (kept while they are the same object);
+        a few microseconds, where the same formulas row by row in numpy, then the values
+        from the polynomial, cost four times as much.
+        """
         span = t_end - self.t_b
+        rows = np.empty((4, len(self.p_b)))
         if self.t_prev is None or self.p_prev is None:
             # the history one step back: the parabola of the start value and rates, on
             # which the backward slope below is exact
-            t_prev = self.t_b - span
-            p_prev = self.p_b - span * self.m_b + 0.5 * span**2 * self.start_rate2
+            back = span
+            rows[0] = self.p_b - span * self.m_b + 0.5 * span**2 * self.start_rate2
         else:
-            t_prev, p_prev = self.t_prev, self.p_prev
+            back = self.t_b - self.t_prev
+            rows[0] = self.p_prev
+        rows[1] = self.p_b
+        rows[2] = value
+        rows[3] = self.m_b
         self.t_prev, self.p_prev = self.t_b, self.p_b
         self.t_a, self.p_a, self.m_a = self.t_b, self.p_b, self.m_b
-        self.t_b, self.p_b = t_end, value
-        nodes = np.empty((4, len(value)))
-        nodes[0] = self.p_a
-        nodes[2] = value
-        if self.cubic:
-            a, b = span, self.t_a - t_prev
-            self.m_b = (value * (2 * a + b) / (a * (a + b)) - self.p_a * (a + b) / (a * b)
-                        + p_prev * a / (b * (a + b)))
-            np.multiply(self.m_a, span, out=nodes[1])
-            np.multiply(self.m_b, span, out=nodes[3])
-            self.poly = _HERMITE_TO_MONOMIAL @ nodes
-        else:
-            self.m_b = (value - self.p_a) / span
-            self.poly = np.zeros_like(nodes)
-            np.subtract(value, self.p_a, out=self.poly[2])
-            self.poly[3] = self.p_a
+        self.t_b, self.p_b = t_end, rows[2]
+        last_span, last_back, matrix = self._matrix
+        # the spans of a fixed-step master differ in their last bits (times accumulated in
+        # floating point); a relative 1e-12 changes the backward slopes by as little
+        if not (abs(span - last_span) <= 1e-12 * abs(span)
+                and abs(back - last_back) <= 1e-12 * abs(back)):
+            matrix = _segment_matrix(span, back, self.cubic)
+            self._matrix = (span, back, matrix)
+        self._rows, self._segment, self._poly = rows, matrix, None
+        if powers is None:
+            self.m_b = matrix[4].dot(rows)
+            return None
+        last_powers, last_matrix, sampled = self._sampled
+        if powers is not last_powers or matrix is not last_matrix:
+            sampled = np.vstack([powers.dot(matrix[:4]), matrix[4:]])
+            self._sampled = (powers, matrix, sampled)
+        values = sampled.dot(rows)
+        self.m_b = values[-1]
+        return values[:-1]
 
     def powers(self, times: Array) -> Array:
         """(len(times), 4) powers s^3, s^2, s, 1 of the segment parameter s at the times."""
@@ -564,7 +666,7 @@ class InputCurve:
         end value to rounding, evaluate exactly). ``powers``: self.powers(times), computed
         once for curves that share the segment's times (the base and force curves).
         """
-        return (self.powers(times) if powers is None else powers) @ self.poly
+        return (self.powers(times) if powers is None else powers).dot(self.poly)
 
     def evaluate(self, t: float, order: int = 0) -> Array:
         """Value (order 0), first or second time derivative of the curve at t."""
@@ -637,16 +739,20 @@ class Run:
 
 @dataclass
 class Snapshot:
-    """What fmi2GetFMUstate hands out: the run, the variable values and the status."""
+    """What fmi2GetFMUstate hands out: the run, the variable values, the status and the
+    output values."""
 
     run: Run | None
     values: dict[str, Any]
     error: str | None
     initialized: bool
+    outputs: list[float]
 
 
-def _finite(values: Iterable[float]) -> bool:
-    return all(map(math.isfinite, values))
+def _finite(values: Sequence[float]) -> bool:
+    """Whether every value is finite; a finite sum says so in one pass of C (a NaN or an
+    infinity makes the sum NaN or infinite), the values one by one only otherwise."""
+    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
 
 
 class Isolator3UPU(Fmi2Slave):
@@ -684,8 +790,9 @@ class Isolator3UPU(Fmi2Slave):
             self.description = (f"{model.branch_count}-leg parallel vibration isolator "
                                 f"'{model.name}' solved by the discrete-time transfer matrix "
                                 f"method (isolator_tmm {_TMM.__version__})")
-        self._values: dict[str, Any] = {v.name: (0.0 if v.start is None else v.start)
-                                        for v in table.variables}
+        # the variables but the outputs (self._outputs)
+        self._values: dict[str, Any] = {v.name: v.start for v in table.variables
+                                        if v.causality != "output"}
         try:
             self._values.update(self._bundled_defaults(self._resources))
         except Exception as exc:  # any failure, see the module docstring
@@ -699,6 +806,11 @@ class Isolator3UPU(Fmi2Slave):
         inputs = set(table.inputs)
         self._input_names = {vr: n for vr, n in self._real_names.items() if n in inputs}
         self._read_inputs = operator.itemgetter(*table.inputs)
+        #: the outputs' values in table order, a new list at every step (self._values
+        #: holds the other variables); value reference -> position in it
+        self._outputs: list[float] = [0.0] * len(table.outputs)
+        self._output_index = {vr: table.outputs.index(n) for vr, n in self._real_names.items()
+                              if n in table.outputs}
         self._n_base = len(table.base_inputs)
         #: (h, dt) -> internal steps, count of full ones, powers of s at the full ones
         self._grids: dict[tuple[float, float], tuple[list[float | None], int, Array]] = {}
@@ -730,6 +842,8 @@ class Isolator3UPU(Fmi2Slave):
         name = var.name
         getter: Callable[[], Any] = lambda: self._values[name]  # noqa: E731
         if var.causality == "output":
+            index = self._table.outputs.index(name)
+            getter = lambda: self._outputs[index]  # noqa: E731
             return kind(name, causality=Fmi2Causality.output,
                         variability=Fmi2Variability.continuous, description=var.description,
                         getter=getter)
@@ -763,12 +877,17 @@ class Isolator3UPU(Fmi2Slave):
     # the pythonfmu accessors raise on a wrong value reference; an exception must not
     # reach the C layer, and the value list must keep its length
     def get_real(self, vrs: list[int]) -> list[float]:
-        # every variable's getter reads self._values; this skips pythonfmu's per-variable
-        # type checks and getter calls: 2 us instead of 6 us for the 27 outputs, which a
-        # master reads at every communication step
+        # the outputs, which a master reads at every communication step, straight from
+        # self._outputs (1 us for all of them, pythonfmu's per-variable type checks and
+        # getter calls 6 us); the other Real variables from self._values
+        outputs, index = self._outputs, self._output_index
+        try:
+            return [outputs[index[vr]] for vr in vrs]
+        except (KeyError, TypeError):
+            pass
         values, names = self._values, self._real_names
         try:
-            return [values[names[vr]] for vr in vrs]
+            return [outputs[index[vr]] if vr in index else values[names[vr]] for vr in vrs]
         except (KeyError, TypeError):  # not a Real variable: pythonfmu's path says which
             return self._guarded_get(super().get_real, vrs, math.nan)
 
@@ -894,7 +1013,7 @@ class Isolator3UPU(Fmi2Slave):
         if not _finite(outputs):
             raise SimulationError("the static equilibrium gave non-finite outputs")
         self._run = Run(sim, base, forces, t0, outputs)
-        self._values.update(zip(table.outputs, outputs, strict=True))
+        self._outputs = outputs
         self._grids.clear()
 
     def _simulation(self, backend: str, model: Any, base: InputCurve, forces: InputCurve
@@ -933,7 +1052,11 @@ class Isolator3UPU(Fmi2Slave):
         """The output values in the table's order: the model's, then the platform's rates
         and accelerations (rows 1 and 2 of its u, v, a), as floats."""
         current = sim.current_outputs
-        values = [float(current[n]) for n in self._table.model_outputs]
+        names = self._table.model_outputs
+        if tuple(current) == names:  # the solver's order (always, but cheap to check)
+            values = list(map(float, current.values()))
+        else:
+            values = [float(current[n]) for n in names]
         values += sim.state.platform[1:3].ravel().tolist()
         return values
 
@@ -988,22 +1111,27 @@ class Isolator3UPU(Fmi2Slave):
             return False
         t_end = t + h
         n_base = self._n_base
-        run.base.advance(t_end, np.array(received[:n_base]))
-        run.forces.advance(t_end, np.array(received[n_base:]))
         sim = run.sim
         # the master's clock is the reference; the solver accumulates its own steps
         sim.time = t
-        with np.errstate(all="ignore"):
-            if sim.backend == "numba":
-                steps, full, powers = self._grid(h, sim.coefficients.dt)
-                if full:
-                    # the inputs at every full step at once, one compiled call for all of
-                    # them (a step() each costs about twice as much); both curves span this
-                    # communication step, so they share the powers of s
-                    sim.advance(powers @ run.base.poly, powers @ run.forces.poly)
-                for dt in steps[full:]:  # the shorter last step, if any: the curve's end
-                    sim.step(dt)
-            else:
+        if sim.backend == "numba":
+            # no np.errstate here (1 us): the compiled steps follow numpy's error model
+            # without its warnings, and the few numpy operations around them act on
+            # finite inputs
+            steps, full, powers = self._grid(h, sim.coefficients.dt)
+            # the inputs at every full step at once, one compiled call for all of them (a
+            # step() each costs about twice as much); both curves span this communication
+            # step, so they share the powers of s
+            poses = run.base.advance(t_end, received[:n_base], powers)
+            forces = run.forces.advance(t_end, received[n_base:], powers)
+            if full:
+                sim.advance(poses, forces)
+            for dt in steps[full:]:  # the shorter last step, if any: the curve's end
+                sim.step(dt)
+        else:
+            run.base.advance(t_end, received[:n_base])
+            run.forces.advance(t_end, received[n_base:])
+            with np.errstate(all="ignore"):
                 for dt in internal_steps(h, sim.coefficients.dt):
                     sim.step(dt)
         sim.time = t_end
@@ -1016,8 +1144,7 @@ class Isolator3UPU(Fmi2Slave):
                        f"gentler base motion)")
             return False
         run.time = t_end
-        run.outputs = outputs
-        values.update(zip(self._table.outputs, outputs, strict=True))
+        run.outputs = self._outputs = outputs
         return True
 
     def terminate(self) -> None:
@@ -1034,12 +1161,14 @@ class Isolator3UPU(Fmi2Slave):
     def _get_fmu_state(self) -> Any:
         try:
             run = copy.deepcopy(self._run, self._memo(self._run))
-            return Snapshot(run, dict(self._values), self._error, self._initialized)
+            return Snapshot(run, dict(self._values), self._error, self._initialized,
+                            list(self._outputs))
         except Exception as exc:  # any failure, see the module docstring
             message = f"fmi2GetFMUstate failed: {type(exc).__name__}: {exc}"
             self._fail(message)
             # a state the C layer can hold; restoring it stops the FMU with the message
-            return Snapshot(None, dict(self._values), message, self._initialized)
+            return Snapshot(None, dict(self._values), message, self._initialized,
+                            list(self._outputs))
 
     def _set_fmu_state(self, state: Any) -> None:
         if not isinstance(state, Snapshot):
@@ -1050,6 +1179,7 @@ class Isolator3UPU(Fmi2Slave):
             # copied again: the master may restore the same state several times
             self._run = copy.deepcopy(state.run, self._memo(state.run))
             self._values = dict(state.values)
+            self._outputs = list(state.outputs)
             self._error = state.error
             self._initialized = state.initialized
         except Exception as exc:  # any failure, see the module docstring
