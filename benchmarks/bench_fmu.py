@@ -5,14 +5,30 @@ on each solver backend side by side:
 
 * library: ``Simulation.advance(poses, forces)`` once per communication step with the
   poses at the ends of its internal steps (one compiled call per step on numba), the
-  outputs read after each (``current_outputs``), as a master of the library would;
+  outputs read after each (``current_outputs`` and the platform's rates), as a master of
+  the library would;
 * FMU: fmpy's FMI 2.0 wrapper (``FMU2Slave``) per communication step: ``setReal`` of the
   six base inputs, ``doStep``, ``getReal`` of every output; parameter ``backend`` "auto"
-  (numba here) or "numpy". Only the stepping loop is timed, in both.
+  (numba here) or "numpy".
 
-Each run is repeated, the runs alternate and the best is kept. The FMU's time is then
-taken apart with timers on the slave's methods: fmpy and the FMI layer (ctypes, pythonfmu's
-C++ building the argument lists and calling Python), the slave's Python (do_step less the
+Both are measured the same way: each communication step is timed on its own, over
+``--repeat`` runs after a warm-up, and the minimum and the median over all those steps are
+reported (the solver's work is the same at every step, so the minimum is the step's cost
+without the other jobs of a shared machine; the median shows the load). The ratio is taken
+of the minima.
+
+The library and the FMU run in separate processes (this script starting itself with
+``--worker``), alternately, ``--rounds`` times each, the best kept. In one process they
+disturb each other: numba types an argument by a fingerprint that ignores a named tuple's
+class, so whichever copy of the kernel (the library's or the FMU's bundled one) is called
+first owns the fingerprints, and the other copy's calls are typed in Python, 0.4 ms each
+(the FMU detects that and calls its compiled code directly; the library does not, so a
+library measured after the FMU in the same process looks three times slower). Separate
+processes also keep one's caches and garbage out of the other's timings.
+
+The FMU's time is then taken apart, per step, with timers on the slave's methods (in a
+third run, the minimum of each part): fmpy and the FMI layer (ctypes, pythonfmu's C++
+building the argument lists and calling Python), the slave's Python (do_step less the
 solver, get_real, set_real) and the solver (``Simulation.advance``/``step``). The floor
 is a pythonfmu FMU with the same variables whose doStep does nothing: what fmpy and the
 pythonfmu bridge cost per communication step whatever the slave does.
@@ -20,14 +36,17 @@ pythonfmu bridge cost per communication step whatever the slave does.
 Usage::
 
     python benchmarks/bench_fmu.py [--steps 1000] [--numpy-steps 20] [--repeat 3]
-                                   [--model 3upu|hexapod]
+                                   [--rounds 2] [--model 3upu|hexapod]
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import json
+import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import textwrap
@@ -60,17 +79,20 @@ def poses_of(n_comm: int, dt: float) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------- the library
-def library(model: Any, backend: str, poses: np.ndarray) -> float:
-    """Seconds of the loop: advance per communication step, outputs read after each."""
+def library(model: Any, backend: str, poses: np.ndarray) -> list[float]:
+    """Seconds of each communication step: advance, then the outputs read."""
     sim = Simulation(model, paper_base_motion(), backend=backend)
     forces = np.zeros((poses.shape[1], model.branch_count))
     names = sim.names
-    start = time.perf_counter()
+    clock = time.perf_counter
+    seconds = []
     for chunk in poses:
+        start = clock()
         out = sim.advance(chunk, forces)
         [out[n] for n in names]  # noqa: B018  # what a master reads
         sim.state.platform[1:3].ravel().tolist()
-    return time.perf_counter() - start
+        seconds.append(clock() - start)
+    return seconds
 
 
 # ----------------------------------------------------------------------------- the FMU
@@ -86,6 +108,11 @@ class Timers:
             finally:
                 self.seconds[label] += time.perf_counter() - start
         return timed
+
+    def take(self) -> dict[str, float]:
+        """The seconds so far by label, and start again from zero."""
+        seconds, self.seconds = dict(self.seconds), defaultdict(float)
+        return seconds
 
 
 def _instance(unzipdir: str) -> tuple[Any, Any]:
@@ -106,8 +133,8 @@ def _slave_object(class_name: str) -> Any:
 
 
 def fmu_loop(unzipdir: str, backend: str | None, poses: np.ndarray,
-             timed: bool = False) -> tuple[float, dict[str, float]]:
-    """Seconds of the stepping loop through fmpy (and its parts if timed)."""
+             timed: bool = False) -> tuple[list[float], list[dict[str, float]]]:
+    """Seconds of each communication step through fmpy (and its parts if timed)."""
     fmu, md = _instance(unzipdir)
     refs = {v.name: v.valueReference for v in md.modelVariables}
     base_refs = [refs[n] for n in BASE]
@@ -128,26 +155,30 @@ def fmu_loop(unzipdir: str, backend: str | None, poses: np.ndarray,
         for n, f in saved.items():
             setattr(sim_class, n, timers.wrap("solver", f))
     ends = poses[:, -1, :].tolist()
+    clock = time.perf_counter
+    seconds, parts = [], []
     t = 0.0
     try:
-        start = time.perf_counter()
         for pose in ends:
+            start = clock()
             fmu.setReal(base_refs, pose)
             fmu.doStep(currentCommunicationPoint=t, communicationStepSize=STEP)
             fmu.getReal(out_refs)
+            total = clock() - start
             t += STEP
-        total = time.perf_counter() - start
+            seconds.append(total)
+            if timed:
+                p = timers.take()
+                slave_s = p["do_step"] + p["get_real"] + p["set_real"]
+                parts.append({"solver": p["solver"], "slave": slave_s - p["solver"],
+                              "fmi": total - slave_s})
     finally:
         if timed:
             for n, f in saved.items():
                 setattr(sim_class, n, f)
         fmu.terminate()
         fmu.freeInstance()
-    s = timers.seconds
-    parts = {"solver": s["solver"], "slave": s["do_step"] - s["solver"] + s["get_real"]
-             + s["set_real"],
-             "fmi": total - s["do_step"] - s["get_real"] - s["set_real"]} if timed else {}
-    return total, parts
+    return seconds, parts
 
 
 # --------------------------------------------------------------------- the empty floor
@@ -184,8 +215,8 @@ EMPTY_SLAVE = textwrap.dedent('''
 
 
 def empty_floor(n_in: int, n_out: int, n_comm: int, tmp: Path) -> dict[str, float]:
-    """Seconds per communication step of the empty FMU: setReal + doStep + getReal, and
-    doStep alone."""
+    """Seconds per communication step of the empty FMU, the minimum over the steps:
+    setReal + doStep + getReal, and doStep alone."""
     from pythonfmu import FmuBuilder
 
     script = tmp / "emptystep.py"
@@ -201,24 +232,55 @@ def empty_floor(n_in: int, n_out: int, n_comm: int, tmp: Path) -> dict[str, floa
     ins, outs = list(range(n_in)), list(range(n_in, n_in + n_out))
     values = [0.0] * n_in
     best = {"step": np.inf, "doStep": np.inf}
+    clock = time.perf_counter
+    t = 0.0
     for _ in range(3):
-        t = 0.0
-        start = time.perf_counter()
         for _ in range(n_comm):
+            start = clock()
             fmu.setReal(ins[:6], values[:6])
             fmu.doStep(currentCommunicationPoint=t, communicationStepSize=STEP)
             fmu.getReal(outs)
+            best["step"] = min(best["step"], clock() - start)
             t += STEP
-        best["step"] = min(best["step"], (time.perf_counter() - start) / n_comm)
-        start = time.perf_counter()
         for _ in range(n_comm):
+            start = clock()
             fmu.doStep(currentCommunicationPoint=t, communicationStepSize=STEP)
+            best["doStep"] = min(best["doStep"], clock() - start)
             t += STEP
-        best["doStep"] = min(best["doStep"], (time.perf_counter() - start) / n_comm)
     fmu.terminate()
     fmu.freeInstance()
     shutil.rmtree(unzipdir, ignore_errors=True)
     return best
+
+
+# ---------------------------------------------------------------------------- workers
+def worker(args: argparse.Namespace) -> dict[str, Any]:
+    """One measurement in this process: per-step seconds of every run after a warm-up."""
+    model = preset_model(args.model)
+    poses = poses_of(args.steps, model.solver.dt)
+    if args.worker == "library":
+        library(model, args.backend, poses[:2])  # numba loads (or compiles) the kernel
+        runs = [library(model, args.backend, poses) for _ in range(args.repeat)]
+        return {"seconds": [x for run in runs for x in run]}
+    if args.worker == "fmu":
+        backend = FMU_BACKEND[args.backend]
+        fmu_loop(args.unzipdir, backend, poses[:2])  # the FMU imports its package
+        runs = [fmu_loop(args.unzipdir, backend, poses)[0] for _ in range(args.repeat)]
+        parts = [p for _ in range(args.repeat)
+                 for p in fmu_loop(args.unzipdir, backend, poses, timed=True)[1]]
+        return {"seconds": [x for run in runs for x in run],
+                "parts": {k: min(p[k] for p in parts) for k in parts[0]}}
+    return empty_floor(6 + model.branch_count, args.outputs, 2000, Path(args.tmp))
+
+
+def run_worker(kind: str, args: argparse.Namespace, **extra: Any) -> dict[str, Any]:
+    """worker(kind) in a new Python process; its result."""
+    command = [sys.executable, str(Path(__file__).resolve()), "--worker", kind,
+               "--model", args.model, "--repeat", str(args.repeat)]
+    for key, value in extra.items():
+        command += [f"--{key.replace('_', '-')}", str(value)]
+    done = subprocess.run(command, check=True, capture_output=True, text=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 # ------------------------------------------------------------------------------- main
@@ -228,9 +290,24 @@ def main(argv: list[str] | None = None) -> int:
                         help="communication steps on numba (default 1000 = 1 s)")
     parser.add_argument("--numpy-steps", type=int, default=20,
                         help="communication steps on numpy (about 50 ms each)")
-    parser.add_argument("--repeat", type=int, default=3, help="runs of each, best kept")
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="runs of each in one process after its warm-up")
+    parser.add_argument("--rounds", type=int, default=2,
+                        help="processes of each, alternately; the best kept")
     parser.add_argument("--model", choices=("3upu", "hexapod"), default="3upu")
+    # internal: one measurement in this process (see run_worker)
+    parser.add_argument("--worker", choices=("library", "fmu", "floor"), help=argparse.SUPPRESS)
+    parser.add_argument("--backend", help=argparse.SUPPRESS)
+    parser.add_argument("--unzipdir", help=argparse.SUPPRESS)
+    parser.add_argument("--outputs", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--tmp", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.worker is not None:
+        print(json.dumps(worker(args)), flush=True)
+        # no interpreter teardown: after fmpy has freed pythonfmu instances it aborts now
+        # and then (glibc: corrupted double-linked list), with this FMU as it was before
+        # the bench ran in separate processes too
+        os._exit(0)
 
     import fmpy
 
@@ -241,39 +318,43 @@ def main(argv: list[str] | None = None) -> int:
         tmp = Path(tmp_name)
         fmu_file = build_fmu(tmp, model=model)
         unzipdir = fmpy.extract(str(fmu_file), unzipdir=str(tmp / "unzipped"))
+        n_out = len([v for v in fmpy.read_model_description(unzipdir).modelVariables
+                     if v.causality == "output"])
         print(f"{fmu_file.name}: paper eq. 22 motion, communication step {STEP * 1e3:g} ms, "
-              f"dt = {dt:g} s ({int(round(STEP / dt))} internal steps each), best of "
-              f"{args.repeat}")
+              f"dt = {dt:g} s ({int(round(STEP / dt))} internal steps each); per step, "
+              f"minimum (median) over {args.repeat} runs in a process, best of "
+              f"{args.rounds} processes each, library and FMU in separate processes")
         rows = []
         for backend in backends:
             n = args.steps if backend == "numba" else args.numpy_steps
-            poses = poses_of(n, dt)
-            # warm-up: numba loads (or compiles) both kernels, the FMU imports its package
-            library(model, backend, poses[:2])
-            fmu_loop(unzipdir, FMU_BACKEND[backend], poses[:2])
-            lib = fmu = np.inf
-            for _ in range(args.repeat):
-                lib = min(lib, library(model, backend, poses))
-                fmu = min(fmu, fmu_loop(unzipdir, FMU_BACKEND[backend], poses)[0])
-            parts = min((fmu_loop(unzipdir, FMU_BACKEND[backend], poses, timed=True)
-                         for _ in range(args.repeat)), key=lambda r: r[0])[1]
-            rows.append((backend, n, lib / n, fmu / n, parts))
-        floor = empty_floor(6 + model.branch_count, len(
-            [v for v in fmpy.read_model_description(unzipdir).modelVariables
-             if v.causality == "output"]), 2000, tmp)
+            lib: dict[str, Any] = {}
+            fmu: dict[str, Any] = {}
+            for _ in range(args.rounds):
+                got = run_worker("library", args, backend=backend, steps=n)["seconds"]
+                if not lib or min(got) < lib["min"]:
+                    lib = {"min": min(got), "median": float(np.median(got))}
+                res = run_worker("fmu", args, backend=backend, steps=n, unzipdir=unzipdir)
+                if not fmu or min(res["seconds"]) < fmu["min"]:
+                    fmu = {"min": min(res["seconds"]),
+                           "median": float(np.median(res["seconds"])), "parts": res["parts"]}
+            rows.append((backend, n, lib, fmu))
+        floor = run_worker("floor", args, outputs=n_out, tmp=tmp, steps=1)
     us = 1e6
-    print(f"{'backend':8s} {'steps':>6s} {'library':>10s} {'FMU':>10s} {'ratio':>7s}"
-          f"   per communication step (us): fmpy+FMI, slave Python, solver")
-    for backend, n, lib, fmu, parts in rows:
-        print(f"{backend:8s} {n:6d} {lib * us:8.1f}us {fmu * us:8.1f}us {fmu / lib:7.3f}"
-              f"   {parts['fmi'] / n * us:8.1f} {parts['slave'] / n * us:8.1f} "
-              f"{parts['solver'] / n * us:10.1f}")
+    print(f"{'backend':8s} {'steps':>6s} {'library':>18s} {'FMU':>18s} {'ratio':>6s}"
+          f"   FMU parts, minima (us): fmpy+FMI, slave Python, solver")
+    for backend, n, lib, fmu in rows:
+        parts = fmu["parts"]
+        print(f"{backend:8s} {n:6d} {lib['min'] * us:8.1f} ({lib['median'] * us:7.1f})"
+              f" {fmu['min'] * us:8.1f} ({fmu['median'] * us:7.1f}) "
+              f"{fmu['min'] / lib['min']:6.3f}   {parts['fmi'] * us:8.1f} "
+              f"{parts['slave'] * us:8.1f} {parts['solver'] * us:10.1f}")
     print(f"empty doStep FMU (same variables): setReal(6) + doStep + getReal(all) "
           f"{floor['step'] * us:.1f} us, doStep alone {floor['doStep'] * us:.1f} us")
-    for backend, _, lib, fmu, _ in rows:
-        print(f"{backend}: FMU overhead {100 * (fmu / lib - 1):+.1f} %, floor "
-              f"{100 * floor['step'] / lib:.1f} % of the library's step; target <= 10 %: "
-              f"{'met' if fmu / lib <= 1.10 else 'NOT met'}")
+    for backend, _, lib, fmu in rows:
+        ratio = fmu["min"] / lib["min"]
+        print(f"{backend}: FMU overhead {100 * (ratio - 1):+.1f} %, floor "
+              f"{100 * floor['step'] / lib['min']:.1f} % of the library's step; target "
+              f"<= 10 %: {'met' if ratio <= 1.10 else 'NOT met'}")
     return 0
 
 

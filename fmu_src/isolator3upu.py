@@ -605,11 +605,11 @@ class InputCurve:
             or None.
 
         The segment's polynomial and end slope are linear in the rows (p_prev, p_a, value,
-        m_a): the values at the powers and the end slope come from one small matrix
-        product, with a matrix that depends only on the spans (_segment_matrix, kept while
+        m_a): the values at the powers and the end slope come from two small matrix
+        products, with a matrix that depends only on the spans (_segment_matrix, kept while
         the spans stay the same) and the powers (kept while they are the same object);
         a few microseconds, where the same formulas row by row in numpy, then the values
-        from the polynomial, cost four times as much.
+        from the polynomial, cost three times as much.
         """
         span = t_end - self.t_b
         rows = np.empty((4, len(self.p_b)))
@@ -635,16 +635,14 @@ class InputCurve:
             matrix = _segment_matrix(span, back, self.cubic)
             self._matrix = (span, back, matrix)
         self._rows, self._segment, self._poly = rows, matrix, None
+        self.m_b = matrix[4].dot(rows)
         if powers is None:
-            self.m_b = matrix[4].dot(rows)
             return None
         last_powers, last_matrix, sampled = self._sampled
         if powers is not last_powers or matrix is not last_matrix:
-            sampled = np.vstack([powers.dot(matrix[:4]), matrix[4:]])
+            sampled = powers.dot(matrix[:4])
             self._sampled = (powers, matrix, sampled)
-        values = sampled.dot(rows)
-        self.m_b = values[-1]
-        return values[:-1]
+        return sampled.dot(rows)
 
     def powers(self, times: Array) -> Array:
         """(len(times), 4) powers s^3, s^2, s, 1 of the segment parameter s at the times."""
@@ -811,7 +809,9 @@ class Isolator3UPU(Fmi2Slave):
         self._outputs: list[float] = [0.0] * len(table.outputs)
         self._output_index = {vr: table.outputs.index(n) for vr, n in self._real_names.items()
                               if n in table.outputs}
+        self._output_vrs = sorted(self._output_index, key=self._output_index.__getitem__)
         self._n_base = len(table.base_inputs)
+        self._solver_names: Any = None  # see _initialize
         #: (h, dt) -> internal steps, count of full ones, powers of s at the full ones
         self._grids: dict[tuple[float, float], tuple[list[float | None], int, Array]] = {}
 
@@ -881,6 +881,8 @@ class Isolator3UPU(Fmi2Slave):
         # self._outputs (1 us for all of them, pythonfmu's per-variable type checks and
         # getter calls 6 us); the other Real variables from self._values
         outputs, index = self._outputs, self._output_index
+        if vrs == self._output_vrs:  # all of them in order, as fmpy's and most masters ask
+            return outputs
         try:
             return [outputs[index[vr]] for vr in vrs]
         except (KeyError, TypeError):
@@ -1009,6 +1011,8 @@ class Isolator3UPU(Fmi2Slave):
             sim = self._simulation(backend, model, base, forces)
             if t0 != 0.0:
                 sim.reset(t0)
+        # the solver's output names, where they are the table's model outputs in order
+        self._solver_names = sim.names if tuple(sim.names) == table.model_outputs else None
         outputs = self._outputs_of(sim)
         if not _finite(outputs):
             raise SimulationError("the static equilibrium gave non-finite outputs")
@@ -1053,7 +1057,8 @@ class Isolator3UPU(Fmi2Slave):
         and accelerations (rows 1 and 2 of its u, v, a), as floats."""
         current = sim.current_outputs
         names = self._table.model_outputs
-        if tuple(current) == names:  # the solver's order (always, but cheap to check)
+        if len(current) == len(names) and sim.names == self._solver_names:
+            # the solver's order is the table's (always; checked at initialisation)
             values = list(map(float, current.values()))
         else:
             values = [float(current[n]) for n in names]
