@@ -66,7 +66,8 @@ from isolator_tmm.fmu_build import build_fmu  # noqa: E402
 from isolator_tmm.simulation import Simulation, default_backend  # noqa: E402
 
 STEP = 1e-3  # communication step, s
-BASE = ("base_x", "base_y", "base_z", "base_rx", "base_ry", "base_rz")
+POSE = ("x", "y", "z", "rx", "ry", "rz")
+BASE = tuple(f"base_{c}" for c in POSE)
 FMU_BACKEND = {"numba": "auto", "numpy": "numpy"}
 
 
@@ -143,6 +144,13 @@ def fmu_loop(unzipdir: str, backend: str | None, poses: np.ndarray,
     fmu.enterInitializationMode()
     if backend is not None:
         fmu.setString([refs["backend"]], [backend])
+    # the motion's start pose and rates, as the library's Simulation starts from (from
+    # rest at pose 0 the platform leaves the workspace after 0.78 s of this motion)
+    motion = paper_base_motion()
+    for prefix, values in (("base_", motion.pose(0.0)), ("base_v", motion.velocity(0.0)),
+                           ("base_a", motion.acceleration(0.0))):
+        suffix = "" if prefix == "base_" else "0"
+        fmu.setReal([refs[f"{prefix}{c}{suffix}"] for c in POSE], [float(v) for v in values])
     fmu.exitInitializationMode()
     timers = Timers()
     if timed:
