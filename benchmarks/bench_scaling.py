@@ -245,8 +245,12 @@ def run_chains(sizes: list[int], steps: int, numpy_steps: int, stiff: float
                        ("numpy_riccati", "numpy, Riccati")):
         ok = [n for n, t in zip(sizes, out[key], strict=True) if math.isfinite(t)]
         p = exponent([float(n) for n in sizes], out[key])
-        span = f"N = {ok[0]}..{ok[-1]}" if ok else "no size ran"
-        print(f"cost ~ N^{p:.2f} ({label}, {span}; 1 = linear in the number of components)")
+        if len(ok) < 2:
+            ran = f"only N = {ok[0]} ran" if ok else "no size ran"
+            print(f"cost exponent: none ({label}: {ran}, the others failed)")
+            continue
+        print(f"cost ~ N^{p:.2f} ({label}, N = {ok[0]}..{ok[-1]}; 1 = linear in the number "
+              "of components)")
     return out
 
 
