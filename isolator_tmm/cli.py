@@ -594,8 +594,10 @@ def run_simulate(args: argparse.Namespace) -> int:
     if args.plot is not None:
         from .plotting import save_simulation_plot
 
-        _write(args.plot, lambda: save_simulation_plot(args.plot, result.time,
-                                                       result.outputs))
+        label = "3-UPU" if model.name == "3upu" else model.name
+        _write(args.plot, lambda: save_simulation_plot(
+            args.plot, result.time, result.outputs,
+            title=f"{label} isolator, paper eq. 22 base motion"))
     print(summary_table(result.time, result.outputs, names))
     for path in (args.out, args.plot):
         if path is not None:

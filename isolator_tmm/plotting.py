@@ -26,7 +26,7 @@ _MM, _URAD = 1e3, 1e6
 
 def simulation_figure(time: ArrayLike, outputs: Mapping[str, ArrayLike],
                       title: str = "3-UPU isolator, paper eq. 22 base motion") -> Figure:
-    """A figure of platform pose, branch 1 stroke and force, and base forces vs time.
+    """A figure of platform pose, every branch's stroke and force, and base forces vs time.
 
     Parameters
     ----------
@@ -50,13 +50,19 @@ def simulation_figure(time: ArrayLike, outputs: Mapping[str, ArrayLike],
     _lines(fig.add_subplot(grid[0, 0]), t, shown, "Platform position (centre of mass)",
            [("platform_x", "x"), ("platform_y", "y"), ("platform_z", "z - z(0)")],
            "position [mm]", _MM)
+    # µrad for the 3-UPU's tiny tilts, mrad for a platform that really tilts
+    peak = max(float(np.max(np.abs(np.asarray(outputs[f"platform_r{a}"], dtype=float))))
+               for a in "xyz")
+    unit, scale = ("mrad", 1e3) if peak > 1e-3 else ("µrad", _URAD)
     _lines(fig.add_subplot(grid[0, 1]), t, outputs, "Platform angles",
            [("platform_rx", "theta_x"), ("platform_ry", "theta_y"),
-            ("platform_rz", "theta_z")], "angle [µrad]", _URAD)
-    _lines(fig.add_subplot(grid[1, 0]), t, outputs, "Branch 1 stroke",
-           [("branch1_stroke", "stroke (elongation +)")], "stroke [mm]", _MM)
-    _lines(fig.add_subplot(grid[1, 1]), t, outputs, "Branch 1 axial force",
-           [("branch1_force", "force (tension +)")], "force [N]", 1.0)
+            ("platform_rz", "theta_z")], f"angle [{unit}]", scale)
+    branches = sorted((n[:-len("_stroke")] for n in outputs if n.endswith("_stroke")),
+                      key=lambda b: int(b[len("branch"):]))
+    _lines(fig.add_subplot(grid[1, 0]), t, outputs, "Branch strokes (elongation +)",
+           [(f"{b}_stroke", b) for b in branches], "stroke [mm]", _MM)
+    _lines(fig.add_subplot(grid[1, 1]), t, outputs, "Branch axial forces (tension +)",
+           [(f"{b}_force", b) for b in branches], "force [N]", 1.0)
     _lines(fig.add_subplot(grid[2, :]), t, outputs, "Force on the lower platform (base)",
            [("base_force_x", "F_x"), ("base_force_y", "F_y"), ("base_force_z", "F_z")],
            "force [N]", 1.0)
