@@ -156,8 +156,9 @@ def _add_frequency_commands(commands: argparse._SubParsersAction,
                     "that dominates each mode, in ascending order.")
     modes.add_argument("--count", metavar="N", type=_number(int, 1, False, "an integer >= 1"),
                        default=6, help="number of modes to print (default 6)")
-    modes.add_argument("--f-max", metavar="Hz", type=_POSITIVE, default=1000.0,
-                       help="search below this frequency (default 1000)")
+    modes.add_argument("--f-max", metavar="Hz", type=_POSITIVE, default=None,
+                       help="search below this frequency (default: below 200 Hz, widened "
+                            "to 1000 Hz when that holds fewer than --count modes)")
     modes.add_argument("--json", action="store_true",
                        help='print {"frequencies_hz": [...], "damping_ratios": [...]}')
     modes.set_defaults(handler=run_modes)
@@ -261,7 +262,17 @@ def run_modes(args: argparse.Namespace) -> int:
     from .simulation import SimulationError
 
     try:
-        found = linear.modes(linear.equilibrium(model), args.f_max)
+        eq = linear.equilibrium(model)
+        if args.f_max is not None:
+            f_max = args.f_max
+            found = linear.modes(eq, f_max)
+        else:
+            # a small circle is cheap (64 nodes resolve it); widen only if it falls short
+            f_max = 200.0
+            found = linear.modes(eq, f_max, quadrature=64)
+            if sum(m.eigenvalue.imag > 0.0 for m in found) < args.count:
+                f_max = 1000.0
+                found = linear.modes(eq, f_max)
     except SimulationError as exc:
         raise CliError(f"static equilibrium failed: {exc}", EXIT_SOLVER) from None
     except ValueError as exc:
@@ -269,7 +280,7 @@ def run_modes(args: argparse.Namespace) -> int:
     shown = [m for m in found if m.eigenvalue.imag > 0.0][:args.count]
     overdamped = [m for m in found if m.eigenvalue.imag == 0.0]
     if len(shown) < args.count:
-        print(f"{PROG}: note: only {len(shown)} oscillating modes below {args.f_max:g} Hz "
+        print(f"{PROG}: note: only {len(shown)} oscillating modes below {f_max:g} Hz "
               "(raise --f-max)", file=sys.stderr)
     if args.json:
         print(json.dumps({"frequencies_hz": [m.frequency_hz for m in shown],

@@ -226,3 +226,16 @@ def test_cli_refuses_bad_model_and_bad_layout(tmp_path: Path,
 def test_hexapod_description_is_a_pure_function() -> None:
     assert hexapod_description() == hexapod_description()
     assert preset_model("hexapod").branch_count == 6
+
+
+def test_cli_modes_of_the_hexapod_equal_its_global_linear_model(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from isolator_tmm.validation import global_linear as gl
+
+    assert main(["modes", "--model", "hexapod", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)["frequencies_hz"]
+    ref = gl.natural_frequency_hz(gl.oscillating_modes(
+        gl.linearise(build_layout(preset_model("hexapod"))).eigenvalues(), 1000.0))
+    np.testing.assert_allclose(got, ref[:6], rtol=1e-8)
