@@ -58,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     """The parser of the isolator-tmm command line, with its two subcommands."""
     parser = _ArgumentParser(
         prog=PROG,
-        description="3-UPU parallel vibration isolator solved by the discrete-time "
+        description="Parallel vibration isolators (the 3-UPU, the cubic hexapod or any "
+                    "described layout) solved by the discrete-time "
                     "transfer matrix method (DT-TMM).",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
