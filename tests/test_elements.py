@@ -26,6 +26,18 @@ def random_frame() -> np.ndarray:
     return exp_so3(RNG.normal(size=3))
 
 
+def _hinge_output(z: np.ndarray, frame0: np.ndarray, d: np.ndarray, phi: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Output state of a massless hinge with deformation (d, phi), written out plainly."""
+    theta, m, q = z[3:6], z[6:9], z[9:12]
+    f = rotation_matrix(theta) @ frame0 @ exp_so3(phi / 2)
+    a_out = rotation_matrix(theta) @ frame0 @ exp_so3(phi) @ frame0.T
+    theta_out = np.array([np.arctan2(a_out[2, 1], a_out[2, 2]), -np.arcsin(a_out[2, 0]),
+                          np.arctan2(a_out[1, 0], a_out[0, 0])])
+    dr = f @ d
+    return np.concatenate([z[:3] + dr, theta_out, m - np.cross(dr, q), q, [1.0]]), d, phi
+
+
 def hinge_map(z: np.ndarray, frame0, k, c, a1, h, f_act):  # type: ignore[no-untyped-def]
     """Output state of the hinge law solved by plain fixed-point iteration."""
     theta, m, q = z[3:6], z[6:9], z[9:12]
@@ -36,12 +48,7 @@ def hinge_map(z: np.ndarray, frame0, k, c, a1, h, f_act):  # type: ignore[no-unt
         d = -s_t * (f.T @ q + c[:3] * h[:3] + np.array([0, 0, f_act]))
         m_mid = m - 0.5 * np.cross(f @ d, q)
         phi = -s_r * (f.T @ m_mid + c[3:] * h[3:])
-    f = rotation_matrix(theta) @ frame0 @ exp_so3(phi / 2)
-    a_out = rotation_matrix(theta) @ frame0 @ exp_so3(phi) @ frame0.T
-    theta_out = np.array([np.arctan2(a_out[2, 1], a_out[2, 2]), -np.arcsin(a_out[2, 0]),
-                          np.arctan2(a_out[1, 0], a_out[0, 0])])
-    dr = f @ d
-    return np.concatenate([z[:3] + dr, theta_out, m - np.cross(dr, q), q, [1.0]]), d, phi
+    return _hinge_output(z, frame0, d, phi)
 
 
 def jacobian(fun, z: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
@@ -92,12 +99,7 @@ def coupled_hinge_map(z: np.ndarray, frame0, k, c, a1, h, f_act):  # type: ignor
         load = np.concatenate([f.T @ q, f.T @ m_mid])
         y = -s @ (load + c @ h + np.array([0, 0, f_act, 0, 0, 0]))
     d, phi = y[:3], y[3:]
-    f = rotation_matrix(theta) @ frame0 @ exp_so3(phi / 2)
-    a_out = rotation_matrix(theta) @ frame0 @ exp_so3(phi) @ frame0.T
-    theta_out = np.array([np.arctan2(a_out[2, 1], a_out[2, 2]), -np.arcsin(a_out[2, 0]),
-                          np.arctan2(a_out[1, 0], a_out[0, 0])])
-    dr = f @ d
-    return np.concatenate([z[:3] + dr, theta_out, m - np.cross(dr, q), q, [1.0]]), d, phi
+    return _hinge_output(z, frame0, d, phi)
 
 
 def coupled_law(diagonal: np.ndarray, strength: float) -> np.ndarray:
