@@ -310,27 +310,46 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
     lin = linearise(data, est, hist, a0, a1, base_pose, actuator_forces, platform_wrench)
     tops_e = np.zeros((13 * n, 6), dtype=lin.dtype)   # branch-top states E x + e
     tops_c = np.zeros(13 * n, dtype=lin.dtype)
+    # Each branch is multiplied as a map of deviations from the estimate's states r_k:
+    # z_(k+1) - r_(k+1) = U (z_k - r_k) + (U r_k - r_(k+1)). The affine column then holds
+    # the small residual of the estimate instead of large absolute terms that cancel only
+    # in the final product (what made the plain product's last digits wander by ~1e-6 of
+    # the force range, benchmarks/bench_roundoff.py); the linear part is unchanged.
+    relative, refs = [], []
     for j in range(n):
-        mats = lin.element_u[j]
+        ref = est.states[j, :len(lin.element_u[j]) + 1].astype(lin.dtype)
+        ref[:, 12] = 1.0
+        mats = []
+        for k, u in enumerate(lin.element_u[j]):
+            v = u.copy()
+            v[:12, 12] = (u @ ref[k])[:12] - ref[k + 1, :12]
+            mats.append(v)
         product = mats[0]
-        for u in mats[1:]:
-            product = u @ product
-        known = lin.bottom_poses[j]
+        for v in mats[1:]:
+            product = v @ product
+        relative.append(mats)
+        refs.append(ref)
+        known = lin.bottom_poses[j] - ref[0, :6]
         tops_e[13 * j:13 * j + 13] = product[:, 6:12]
         tops_c[13 * j:13 * j + 13] = product[:, 0:6] @ known + product[:, 12]
+        tops_c[13 * j:13 * j + 12] += ref[-1, :12]
     rows = lin.rows
     # block-diagonal E: the platform rows act on each branch's own 13 columns
     system = np.zeros((6 * n, 6 * n), dtype=lin.dtype)
     for j in range(n):
         system[:, 6 * j:6 * j + 6] = rows[:, 13 * j:13 * j + 13] @ tops_e[13 * j:13 * j + 13]
-    loads, cond = solve_boundary(system, lin.rhs - rows @ tops_c, with_condition)
-    loads = loads.reshape(n, 6)
+    deviations, cond = solve_boundary(system, lin.rhs - rows @ tops_c, with_condition)
+    deviations = deviations.reshape(n, 6)
+    loads = np.array([refs[j][0, 6:12] + deviations[j] for j in range(n)])
     chains = []
     for j in range(n):
-        z = np.concatenate([lin.bottom_poses[j], loads[j], [1.0]])
-        chain = [z]
-        for u in lin.element_u[j]:
-            z = u @ z
+        ref = refs[j]
+        dz = np.concatenate([lin.bottom_poses[j] - ref[0, :6], deviations[j], [1.0]])
+        chain = [np.concatenate([lin.bottom_poses[j], loads[j], [1.0]])]
+        for k, v in enumerate(relative[j]):
+            dz = v @ dz
+            z = dz + ref[k + 1]
+            z[12] = 1.0
             chain.append(z)
         chains.append(np.array(chain))
     return recover(data, lin, chains, loads, cond)

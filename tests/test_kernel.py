@@ -1,21 +1,21 @@
 """The compiled kernel (backend "numba") against the numpy reference (backend "numpy").
 
-How close the two can be is set by the numpy path itself: its outputs move by the amounts
-below when its start state is perturbed by one unit in the last place (measured over
-three random perturbations, 0.05 s of the paper's case at dt = 1e-4 s; max difference /
-peak-to-peak). Round-off in the absolute positions (0.1 m) enters the Newmark velocity
-2 (u_n - u_{n-1}) / dt and acceleration 4 (u_n - u_{n-1}) / dt^2 - ..., the trapezoidal rule
-does not dissipate it, and the stiff hinges (1e7 N/m, ~1.6 kHz) pass it to the forces:
+How close the two can be is set by round-off alone: `benchmarks/bench_roundoff.py` changes
+the base amplitude by one unit in the last place and measures what moves (paper case,
+0.05 s at dt = 1e-4 s, after 20 ms, fraction of peak-to-peak). Both paths carry each
+branch as a map of deviations from the estimate, so the trapezoidal rule's undamped memory
+has little to amplify; for the numpy path:
 
-    platform x, y, z     1.6e-9 .. 1.5e-8     strokes           7e-8 .. 1.9e-7
-    platform rx, ry      2.1e-7 .. 1.1e-6     branch forces     1.6e-7 .. 3.2e-7
-    platform rz          4.8e-6 (ptp 3e-7)    base forces       7.7e-8 .. 1.3e-6
+    platform x, y, z     7e-12                strokes           3e-11
+    platform rx, ry      ~1e-9                branch and base forces   3e-10
+    platform rz          1.6e-8 (ptp 3e-7 rad: 5e-15 rad)
 
-The kernel differs from numpy by less than that everywhere (measured 6.7e-10 .. 2.9e-6, the
-same pattern), so the tolerances are ten times the numpy path's own noise. On one body on
-one hinge, with no such cancellations, both agree to 1e-10 (measured <= 6e-11) and the
-tolerance is 1e-9. A single pass, which has no time history to amplify round-off, agrees
-to 4e-9 of each quantity's largest value where numpy against itself moves by 2.8e-9.
+The kernel differs from numpy by about as much (measured: positions <= 5e-12, strokes
+<= 4.4e-11, forces <= 3.9e-10, rx 7.6e-10, ry 1.2e-9, rz 2.4e-8), so the tolerances below
+are about ten times these: the compiled path gives the reference's answer to 1e-9 of every
+output's range but the two angles that barely move. On one body on one hinge both agree to
+1e-10 (measured <= 6e-11) and the tolerance is 1e-9. A single pass agrees to 4e-9 of each
+quantity's largest value where numpy against itself moves by 2.8e-9.
 """
 
 from __future__ import annotations
@@ -42,13 +42,13 @@ from isolator_tmm.simulation import Simulation, SimulationError, solve_static
 kernel = pytest.importorskip("isolator_tmm.kernel")
 
 T_END = 0.05
-# ten times the numpy path's own round-off noise (module docstring), of peak-to-peak
+# about ten times the round-off floor (module docstring), of peak-to-peak
 PAPER_TOLERANCE = {
-    "platform_x": 2e-7, "platform_y": 2e-7, "platform_z": 2e-7,
-    "platform_rx": 1e-5, "platform_ry": 1e-5, "platform_rz": 5e-5,
-    **{f"branch{i}_stroke": 2e-6 for i in (1, 2, 3)},
-    **{f"branch{i}_force": 3e-6 for i in (1, 2, 3)},
-    "base_force_x": 1.5e-5, "base_force_y": 1.5e-5, "base_force_z": 1.5e-5,
+    "platform_x": 1e-10, "platform_y": 1e-10, "platform_z": 1e-10,
+    "platform_rx": 1e-8, "platform_ry": 1e-8, "platform_rz": 2e-7,
+    **{f"branch{i}_stroke": 1e-9 for i in (1, 2, 3)},
+    **{f"branch{i}_force": 2e-9 for i in (1, 2, 3)},
+    "base_force_x": 2e-9, "base_force_y": 2e-9, "base_force_z": 2e-9,
 }
 
 
@@ -126,10 +126,9 @@ def test_mixed_layout_run_matches_numpy() -> None:
     model, layout = mixed_layout()
     a = Simulation(model, layout=layout).run(t_end=0.02)
     b = Simulation(model, layout=layout, backend="numpy").run(t_end=0.02)
-    # measured numpy against itself after a 1-ulp perturbation: at most 3.9e-6 (base_force_z),
-    # the kernel at most 3.4e-6; ten times the largest
+    # measured at most 2.6e-9 (platform_rz); the other outputs well below 1e-9
     for name, diff in relative_differences(a, b).items():
-        assert diff < 4e-5, (name, diff)
+        assert diff < (3e-8 if name == "platform_rz" else 1e-8), (name, diff)
 
 
 def test_static_equilibrium_matches_numpy() -> None:
@@ -176,10 +175,9 @@ def test_run_records_the_same_samples_and_states_as_numpy() -> None:
     assert a.states is not None and b.states is not None
     assert a.states.shape == b.states.shape
     np.testing.assert_array_equal(np.isnan(a.states), np.isnan(b.states))
-    # of each block's largest value; measured 2e-11, 4e-9, 1.1e-6, 1.2e-6: the loads
-    # carry the force noise of the module docstring
-    for rows, tolerance in ((slice(0, 3), 2e-10), (slice(3, 6), 4e-8), (slice(6, 9), 1e-5),
-                            (slice(9, 12), 1e-5)):
+    # of each block's largest value; measured 1.4e-14, 3.8e-12, 8.5e-10, 4.9e-10
+    for rows, tolerance in ((slice(0, 3), 1e-12), (slice(3, 6), 1e-10), (slice(6, 9), 1e-8),
+                            (slice(9, 12), 1e-8)):
         diff = np.nanmax(np.abs(a.states[..., rows] - b.states[..., rows]))
         assert diff < tolerance * np.nanmax(np.abs(b.states[..., rows])), rows
 

@@ -13,18 +13,19 @@ plain paths' differences (tests/test_kernel.py).
 
 The 1-ulp test is a numerical one, free of physics: changing the base amplitude by one unit
 in the last place must change a well-posed solve's answer by round-off only. Measured on
-the paper case after 20 ms (max over outputs / peak-to-peak):
+the paper case after 20 ms (max over outputs / peak-to-peak, benchmarks/bench_roundoff.py):
 
-    solver            forces    positions   worst (branch1_stroke)
-    numpy plain       6.7e-7    4.5e-8      8.6e-6
-    numpy Riccati     3.6e-10   1.2e-11     2.9e-8
+    solver            forces    positions   worst (platform_rz)
+    numpy plain       2.8e-10   6.9e-12     1.6e-8
+    numpy Riccati     3.6e-10   1.3e-11     2.9e-8
     compiled plain    4.5e-10   1.5e-11     8.0e-8
-    compiled Riccati  3.1e-10   5.9e-12     1.3e-8
+    compiled Riccati  3.1e-10   6.0e-12     1.3e-8
 
-(the compiled plain pass carries each branch map about the estimate, its affine column
-minus z*, and so escapes most of numpy plain's cancellation; the Riccati form bounds it by
-construction, and is the one that also holds for long chains). The test asserts the compiled
-Riccati figures with a margin of ~10 and the numpy plain one as the contrast.
+Every variant carries each branch about the estimate (the plain ones as a map of deviations
+from the estimate's states, the Riccati ones by construction). Before the numpy plain pass
+did so it multiplied absolute states and moved by 6.7e-7 in the forces; the Riccati form is
+the one that also holds for long chains. The tests assert these figures with a margin of
+~10.
 """
 
 from __future__ import annotations
@@ -173,8 +174,7 @@ def test_one_ulp_of_input_moves_compiled_riccati_by_round_off_only(
     """A physics-free numerical test: 1 ulp more base amplitude, the same answer to ~1e-9.
 
     After 20 ms (the start transient out), every force and platform position of the
-    compiled Riccati run moves by <= 3e-9 of its peak-to-peak (measured 3.1e-10, 5.9e-12),
-    where the numpy plain pass moves by 6.7e-7 (module docstring).
+    compiled Riccati run moves by <= 3e-9 of its peak-to-peak (measured 3.1e-10, 5.9e-12).
     """
     a, names = paper_riccati
     b, _ = run(paper_model(), "numba", "riccati", amplitude=ONE_ULP)
@@ -187,9 +187,13 @@ def test_one_ulp_of_input_moves_compiled_riccati_by_round_off_only(
             assert diff < tolerance(name), (name, diff)
 
 
-def test_numpy_plain_is_the_sensitive_one() -> None:
-    """The contrast of the test above: numpy plain moves by > 1e-8 of p-p in the forces."""
+def test_one_ulp_of_input_moves_numpy_plain_by_round_off_only() -> None:
+    """The numpy plain pass, multiplied as deviations from the estimate, is as quiet: its
+    forces and positions move by <= 3e-9 of p-p (measured 2.8e-10, 6.9e-12)."""
     a, names = run(paper_model(), "numpy", "plain", t_end=0.03)
     b, _ = run(paper_model(), "numpy", "plain", amplitude=ONE_ULP, t_end=0.03)
+    assert not np.array_equal(a, b)
     diffs = differences(b, a, names, skip=200)
-    assert max(v for n, v in diffs.items() if n.endswith("_force")) > 1e-8
+    for name, diff in diffs.items():
+        if name.endswith("_force") or name in ("platform_x", "platform_y", "platform_z"):
+            assert diff < 3e-9, (name, diff)
