@@ -29,7 +29,9 @@ processes also keep one's caches and garbage out of the other's timings.
 The FMU's time is then taken apart, per step, with timers on the slave's methods (in a
 third run, the minimum of each part): fmpy and the FMI layer (ctypes, pythonfmu's C++
 building the argument lists and calling Python), the slave's Python (do_step less the
-solver, get_real, set_real) and the solver (``Simulation.advance``/``step``). The floor
+solver, get_real, set_real) and the solver (``Simulation.advance``/``step``, or on numba
+the slave's one compiled call per communication step, ``fmu_step.comm_step``, which
+includes the input curves' update and the outputs' packing). The floor
 is a pythonfmu FMU with the same variables whose doStep does nothing: what fmpy and the
 pythonfmu bridge cost per communication step whatever the slave does.
 
@@ -108,6 +110,7 @@ class Timers:
                 return function(*args, **kwargs)
             finally:
                 self.seconds[label] += time.perf_counter() - start
+        timed.__wrapped__ = function  # type: ignore[attr-defined]
         return timed
 
     def take(self) -> dict[str, float]:
@@ -162,12 +165,20 @@ def fmu_loop(unzipdir: str, backend: str | None, poses: np.ndarray,
         saved = {n: sim_class.__dict__[n] for n in ("advance", "step")}
         for n, f in saved.items():
             setattr(sim_class, n, timers.wrap("solver", f))
+        # the fused communication step (the slave's FusedStep on numba): its compiled
+        # call (``call``, set at its first step) is the solver; a new FusedStep gets the
+        # timer at the step after it appears
+        timed_fused: list[Any] = [None]
     ends = poses[:, -1, :].tolist()
     clock = time.perf_counter
     seconds, parts = [], []
     t = 0.0
     try:
         for pose in ends:
+            fused = getattr(slave, "_fused", None) if timed else None
+            if fused is not None and fused.call is not None \
+                    and fused.call is not timed_fused[0]:
+                timed_fused[0] = fused.call = timers.wrap("solver", fused.call)
             start = clock()
             fmu.setReal(base_refs, pose)
             fmu.doStep(currentCommunicationPoint=t, communicationStepSize=STEP)
@@ -178,8 +189,9 @@ def fmu_loop(unzipdir: str, backend: str | None, poses: np.ndarray,
             if timed:
                 p = timers.take()
                 slave_s = p["do_step"] + p["get_real"] + p["set_real"]
-                parts.append({"solver": p["solver"], "slave": slave_s - p["solver"],
-                              "fmi": total - slave_s})
+                if "solver" in p:  # not the first fused step, whose call has no timer yet
+                    parts.append({"solver": p["solver"], "slave": slave_s - p["solver"],
+                                  "fmi": total - slave_s})
     finally:
         if timed:
             for n, f in saved.items():

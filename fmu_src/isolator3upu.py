@@ -32,6 +32,9 @@ again and every process would compile anew (about 25 s). The kernel is therefore
 from a copy in a per-user folder named after this module, whose name carries the digest of
 the bundled sources (:func:`_stable_copy`); the copy is written once and never touched
 again, so that its cache stays valid across processes: each FMU build compiles once per user.
+The optional module ``fmu_step`` (one communication step as one compiled call, see
+:class:`FusedStep`) is imported the same way, after the kernel; without it the steps take
+the Python path (the same numbers, about 10 us more a step).
 """
 
 from __future__ import annotations
@@ -74,7 +77,7 @@ PACKAGE_MODULES = ("simulation", "model", "excitation", "layout", "outputs")
 #: bundled modules that may import numba (the builder allows it there only); imported only
 #: where numba imports, the package's simulation module loads them by name (no import
 #: statement), so a host without numba runs the numpy backend
-OPTIONAL_MODULES = ("kernel",)
+OPTIONAL_MODULES = ("kernel", "fmu_step")
 #: values of the parameter ``backend``: "auto" is numba where it imports, else numpy
 BACKENDS = ("auto", "numba", "numpy")
 #: environment variable naming the folder of the kernel copies (see _cache_root); "" or
@@ -208,13 +211,23 @@ def _compiled_kernel(resources: str | None) -> str | None:
             importlib.import_module("isolator_tmm.kernel")
         except Exception as exc:
             return f"kernel does not import ({type(exc).__name__}: {exc})"
+        try:  # the fused communication step; without it the slave's Python path
+            importlib.import_module("isolator_tmm.fmu_step")
+        except Exception:
+            pass
         return None
     problems: dict[str, str | None] = package.__dict__.setdefault("_fmu_optional", {})
     if "kernel" not in problems:
         folder = Path(resources) if resources else Path(__file__).resolve().parent
         problems["kernel"] = _load_optional(package, folder / "isolator_tmm" / "kernel.py")
         if problems["kernel"] is None:
+            # after the kernel, which it imports, and before _run_steps is wrapped below
+            # (it calls the dispatcher in compiled code); its absence only costs speed
+            problems["fmu_step"] = _load_optional(
+                package, folder / "isolator_tmm" / "fmu_step.py")
             _call_compiled_directly(package.kernel, "_run_steps")
+            if problems["fmu_step"] is None:
+                _call_compiled_directly(package.fmu_step, "comm_step")
     return problems["kernel"]
 
 
@@ -747,6 +760,147 @@ class Snapshot:
     outputs: list[float]
 
 
+class FusedStep:
+    """The numba backend's communication step as one compiled call (fmu_step.comm_step).
+
+    Set up after a step of the Python path, for the next steps of the same size h: their
+    curve segments have the same spans (to the 1e-12 of InputCurve.advance), so the
+    segment matrices and the values' coefficients stay those of that step. Until
+    :meth:`sync`, the run's curves and the solver's ``last``, ``current_outputs``, ``time``
+    and ``step_count`` lag behind: the state is in the arrays here, the kernel's work
+    arrays and the solver's state arrays (advanced in place). Every other use of the run
+    calls sync first (the Python path, fmi2GetFMUstate, a failure).
+    """
+
+    def __init__(self, run: Run, module: ModuleType, h: float, full: int, powers: Array
+                 ) -> None:
+        sim = run.sim
+        self.run, self.module, self.h = run, module, h
+        kernel = sim._kernel
+        kernel.load(sim.last)
+        st = sim.state
+        # written in place from now on: arrays of the solver's own, C-ordered
+        sim.state = type(st)(np.array(st.body, dtype=float, order="C"),
+                             np.array(st.hinge, dtype=float, order="C"),
+                             np.array(st.platform, dtype=float, order="C"))
+        c = sim.coefficients
+        self.args_head = (kernel.model, kernel.ws, sim.state.body, sim.state.hinge,
+                          sim.state.platform, float(c.dt), float(c.beta), float(c.gamma),
+                          int(sim.iterations))
+        self.n_base = len(run.base.p_b)
+        self.limit = 10.0 * (abs(sim.data.platform_com0[2]) + 1.0)
+        self.curves: list[Array] = []
+        self.coefs: list[Array] = []
+        for curve in (run.base, run.forces):
+            span, back, matrix = curve._matrix
+            self.curves.append(np.vstack([curve._rows, curve.m_b[None]]))
+            # the product InputCurve.advance takes for these powers and this matrix
+            self.coefs.append(np.vstack([powers.dot(matrix[:4]), matrix[4:5]]))
+        self.span, self.back = run.base._matrix[:2]
+        self.t_a, self.t_b = run.base.t_a, run.base.t_b
+        self.full = full
+        self.count = 0  # compiled steps since the last sync
+        self.out = np.zeros(len(run.outputs))
+        #: comm_step's compiled entry point for the arguments here, once found
+        self.call: Callable[..., tuple[int, int]] | None = None
+
+    def _first_call(self, *args: Any) -> tuple[int, int]:
+        """comm_step through numba's dispatcher (which loads or compiles it), then find
+        its compiled entry point for these arguments.
+
+        The arguments keep their types for the life of this object (the same arrays and
+        named tuples, a tuple of as many floats, floats and ints), so the later calls go
+        to the entry point directly: numba's typing of the kernel's two named tuples of
+        arrays costs about 5 us a call, the entry point's unboxing of them 2 us.
+        """
+        received, base, base_coef, forces, force_coef = args
+        full = (*self.args_head, received, self.n_base, base, base_coef, forces,
+                force_coef, self.limit, self.out)
+        status, done = self.module.comm_step(*full)
+        function = self.module.comm_step
+        dispatcher = getattr(function, "__wrapped__", function)  # _call_compiled_directly
+        try:
+            typeof = importlib.import_module("numba").typeof
+            if all(type(v) is float for v in received):
+                signature = tuple(typeof(a) for a in full)
+                self.call = dispatcher.overloads[signature].entry_point
+        except (AttributeError, KeyError, TypeError, ValueError):
+            pass  # another numba: its dispatcher every time
+        if self.call is None:
+            self.call = self.module.comm_step
+        return status, done
+
+    @classmethod
+    def of(cls, run: Run, h: float, full: int, powers: Array, names_ok: bool
+           ) -> FusedStep | None:
+        """The fused step after a Python step of h into run, or None where it cannot be."""
+        module = getattr(_TMM, "fmu_step", None)
+        base, forces = run.base, run.forces
+        if (module is None or not names_ok or full == 0 or run.sim._kernel is None
+                or base.t_prev is None or forces.t_prev is None
+                or base._matrix[:2] != forces._matrix[:2] or base.t_b != forces.t_b
+                or base.t_a != forces.t_a or base.t_b != run.time):
+            return None
+        return cls(run, module, h, full, powers)
+
+    def fits(self, t_end: float) -> bool:
+        """Whether a step to t_end has the spans of the cached segment matrices."""
+        t_b = self.t_b
+        span, back = t_end - t_b, t_b - self.t_a
+        return (abs(span - self.span) <= 1e-12 * abs(span)
+                and abs(back - self.back) <= 1e-12 * abs(back))
+
+    def step(self, received: tuple[float, ...], t_end: float) -> list[float]:
+        """Advance the curves and the solver to t_end; the outputs there.
+
+        Raises SimulationError as Simulation.advance does (after a sync).
+        """
+        base, forces = self.curves
+        base_coef, force_coef = self.coefs
+        call = self.call
+        if call is None:
+            status, done = self._first_call(received, base, base_coef, forces, force_coef)
+        else:
+            status, done = call(*self.args_head, received, self.n_base, base, base_coef,
+                                forces, force_coef, self.limit, self.out)
+        t = self.t_a = self.t_b
+        self.t_b = t_end
+        self.count += done
+        if status:
+            self.sync()
+            sim = self.run.sim
+            # the times Simulation.advance reaches from t (its step_times)
+            times = np.cumsum(np.concatenate([[t], np.full(self.full, self.args_head[5])]))
+            sim.time = float(times[done])
+            if status == sim._kernel.NON_FINITE:
+                raise SimulationError(f"non-finite state at t = {times[done + 1]:.6g} s: the "
+                                      f"solver diverged (try a smaller dt or more "
+                                      f"iterations)")
+            raise SimulationError(f"the platform left the workspace at t = {sim.time:.6g} s")
+        return self.out.tolist()
+
+    def sync(self) -> None:
+        """Bring the run's curves and solver up to the arrays here."""
+        run = self.run
+        for curve, values in zip((run.base, run.forces), self.curves, strict=True):
+            rows = values[:4].copy()
+            curve.t_prev = curve.t_a = self.t_a
+            curve.t_b = self.t_b
+            curve.p_prev = curve.p_a = rows[1]
+            curve.p_b, curve.m_a = rows[2], rows[3]
+            curve.m_b = values[4].copy()
+            curve._rows, curve._poly = rows, None
+        if self.count:
+            sim = run.sim
+            kernel = sim._kernel
+            sim.last = kernel.result()
+            sim.current_outputs = dict(zip(sim.names, map(float, kernel.ws.outputs),
+                                           strict=True))
+            sim.step_count += self.count
+            sim.time = self.t_b
+            self.count = 0
+
+
 def _finite(values: Sequence[float]) -> bool:
     """Whether every value is finite; a finite sum says so in one pass of C (a NaN or an
     infinity makes the sum NaN or infinite), the values one by one only otherwise."""
@@ -814,6 +968,8 @@ class Isolator3UPU(Fmi2Slave):
         self._solver_names: Any = None  # see _initialize
         #: (h, dt) -> internal steps, count of full ones, powers of s at the full ones
         self._grids: dict[tuple[float, float], tuple[list[float | None], int, Array]] = {}
+        #: the compiled communication step of the run's current step size, or None
+        self._fused: FusedStep | None = None
 
     # -- variables -------------------------------------------------------------------
     @staticmethod
@@ -1115,6 +1271,19 @@ class Isolator3UPU(Fmi2Slave):
             self._fail(f"non-finite input at t = {t:.9g} s: {', '.join(bad)}")
             return False
         t_end = t + h
+        fused = self._fused
+        if fused is not None:
+            if fused.run is run and h == fused.h and fused.fits(t_end):
+                outputs = fused.step(received, t_end)
+                if not _finite(outputs):
+                    fused.sync()
+                    return self._diverged(t, t_end, outputs)
+                run.time = t_end
+                run.outputs = self._outputs = outputs
+                return True
+            if fused.run is run:
+                fused.sync()
+            self._fused = None
         n_base = self._n_base
         sim = run.sim
         # the master's clock is the reference; the solver accumulates its own steps
@@ -1142,15 +1311,21 @@ class Isolator3UPU(Fmi2Slave):
         sim.time = t_end
         outputs = self._outputs_of(sim)
         if not _finite(outputs):
-            bad_out = ", ".join(n for n, v in zip(self._table.outputs, outputs, strict=True)
-                                if not math.isfinite(v))
-            self._fail(f"solver diverged in the step from t = {t:.9g} s to {t_end:.9g} s: "
-                       f"non-finite {bad_out} (smaller dt, more newmark_iterations, or a "
-                       f"gentler base motion)")
-            return False
+            return self._diverged(t, t_end, outputs)
         run.time = t_end
         run.outputs = self._outputs = outputs
+        if sim.backend == "numba" and full == len(steps):
+            # the next steps of h: one compiled call each
+            self._fused = FusedStep.of(run, h, full, powers, self._solver_names is not None)
         return True
+
+    def _diverged(self, t: float, t_end: float, outputs: list[float]) -> bool:
+        bad_out = ", ".join(n for n, v in zip(self._table.outputs, outputs, strict=True)
+                            if not math.isfinite(v))
+        self._fail(f"solver diverged in the step from t = {t:.9g} s to {t_end:.9g} s: "
+                   f"non-finite {bad_out} (smaller dt, more newmark_iterations, or a "
+                   f"gentler base motion)")
+        return False
 
     def terminate(self) -> None:
         pass
@@ -1165,6 +1340,9 @@ class Isolator3UPU(Fmi2Slave):
 
     def _get_fmu_state(self) -> Any:
         try:
+            fused = self._fused
+            if fused is not None and fused.run is self._run:
+                fused.sync()  # the run as the Python path leaves it
             run = copy.deepcopy(self._run, self._memo(self._run))
             return Snapshot(run, dict(self._values), self._error, self._initialized,
                             list(self._outputs))
