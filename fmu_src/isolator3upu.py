@@ -591,31 +591,22 @@ class InputCurve:
         self.t_prev: float | None = None   # time and value of the node before t_a
         self.p_prev: Array | None = None
         # the segment: the rows (p_prev, p_a, p_b, m_a) and _segment_matrix of its spans
-        # (before the first step: the constant p_b), its polynomial when asked for
+        # (before the first step: the constant p_b)
         self._rows = np.zeros((4, len(self.p_b)))
         self._rows[1:3] = self.p_b
         self._segment = _segment_matrix(1.0, 1.0, cubic=False)
-        self._poly: Array | None = None
         #: span, span of the step before and _segment_matrix of the last segment
         self._matrix: tuple[float, float, Array] = (math.nan, math.nan, self._segment)
         #: the powers last passed to advance, the segment matrix, the product advance uses
         self._sampled: tuple[Array | None, Array, Array] = (None, self._segment,
                                                             self._segment)
 
-    @property
-    def poly(self) -> Array:
-        """(4, width) the segment as a polynomial in s: rows s^3, s^2, s, 1."""
-        if self._poly is None:
-            self._poly = self._segment[:4].dot(self._rows)
-        return self._poly
-
     def advance(self, t_end: float, value: Sequence[float] | Array,
                 powers: Array | None = None) -> Array | None:
         """Start the segment from the current end (t_b) to the new value at t_end.
 
-        powers : (k, 4) powers s^3, s^2, s, 1 of the segment parameter (self.powers), or
-            None. Returns the (k, width) values of the new segment there (evaluate_many),
-            or None.
+        powers : (k, 4) powers s^3, s^2, s, 1 of the segment parameter, or None. Returns
+            the (k, width) values of the new segment there, or None.
 
         The segment's polynomial and end slope are linear in the rows (p_prev, p_a, value,
         m_a): the values at the powers and the end slope come from two small matrix
@@ -647,7 +638,7 @@ class InputCurve:
                 and abs(back - last_back) <= 1e-12 * abs(back)):
             matrix = _segment_matrix(span, back, self.cubic)
             self._matrix = (span, back, matrix)
-        self._rows, self._segment, self._poly = rows, matrix, None
+        self._rows, self._segment = rows, matrix
         self.m_b = matrix[4].dot(rows)
         if powers is None:
             return None
@@ -656,28 +647,6 @@ class InputCurve:
             sampled = powers.dot(matrix[:4])
             self._sampled = (powers, matrix, sampled)
         return sampled.dot(rows)
-
-    def powers(self, times: Array) -> Array:
-        """(len(times), 4) powers s^3, s^2, s, 1 of the segment parameter s at the times."""
-        span = self.t_b - self.t_a
-        s = np.asarray(times, dtype=float) - self.t_a
-        if span > 0.0:
-            s /= span
-        # internal steps accumulate time in floating point: stay on the segment
-        np.minimum(s, 1.0, out=s)
-        np.maximum(s, 0.0, out=s)
-        return s[:, None] ** _CUBIC_POWERS
-
-    def evaluate_many(self, times: Array, powers: Array | None = None) -> Array:
-        """(len(times), width) values of the curve at the times: evaluate(t, 0) as rows.
-
-        The polynomial of the segment in monomial form, all times in one matrix product
-        (a few microseconds, where evaluate costs that per time). It agrees with evaluate
-        to rounding (a few units in the last place of the values; it passes through the
-        end value to rounding, evaluate exactly). ``powers``: self.powers(times), computed
-        once for curves that share the segment's times (the base and force curves).
-        """
-        return (self.powers(times) if powers is None else powers).dot(self.poly)
 
     def evaluate(self, t: float, order: int = 0) -> Array:
         """Value (order 0), first or second time derivative of the curve at t."""
@@ -889,7 +858,7 @@ class FusedStep:
             curve.p_prev = curve.p_a = rows[1]
             curve.p_b, curve.m_a = rows[2], rows[3]
             curve.m_b = values[4].copy()
-            curve._rows, curve._poly = rows, None
+            curve._rows = rows
         if self.count:
             sim = run.sim
             kernel = sim._kernel

@@ -21,7 +21,7 @@ from scipy.optimize import brentq
 
 from . import linear
 from .description import HingeType
-from .model import INF, IsolatorModel, ModelError, validate
+from .model import INF, PARAMETRIC, IsolatorModel, ModelError, validate
 from .simulation import SimulationError
 
 HINGE_BENDING = "hinges.k_bending"
@@ -136,9 +136,11 @@ def _bending_parameter() -> Parameter:
 
     def keys(model: IsolatorModel) -> dict[str, Any]:
         if model.layout is not None:
-            return {f"layout.hinge_types.{h.name}.k_rotation":
-                    [float(v) for v in np.diag(h.stiffness)[3:]]
-                    for h in _leg_end_types(model)}
+            # a coupled law is written as its matrix, the way its config table gives it
+            return {f"layout.hinge_types.{h.name}.k_rotation"
+                    if h.diagonal else f"layout.hinge_types.{h.name}.stiffness":
+                    [float(v) for v in np.diag(h.stiffness)[3:]] if h.diagonal
+                    else h.stiffness.tolist() for h in _leg_end_types(model)}
         return {"lower_hinge.k_rotation": [float(v) for v in model.lower_hinge.k_rotation],
                 "upper_hinge.k_rotation": [float(v) for v in model.upper_hinge.k_rotation]}
 
@@ -352,7 +354,7 @@ def calibrate(model: IsolatorModel, target_hz: float = 13.2, name: str = "motor.
     if mode_index < 0:
         raise ValueError(f"mode index {mode_index!r}: must be >= 0")
     par = parameter(name)
-    if model.layout is not None and name.startswith("geometry."):
+    if model.layout is not None and name.split(".")[0] in PARAMETRIC:
         raise ValueError(f"'{name}' belongs to the parametric 3-UPU; this model's "
                          f"[layout] ('{model.name}') has its own geometry")
     objective = _Objective(model, par, mode_index, target_hz)

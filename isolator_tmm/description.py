@@ -99,10 +99,11 @@ def hinge_type(name: str, hinge: Hinge) -> HingeType:
 class Plate:
     """A platform: a uniform equilateral triangle plate, or explicit mass properties.
 
-    side, thickness : m; density : kg/m^3. The plate is centred on the centroid of its
-    joint points, the lower plate lies below their plane, the upper plate above it.
-    mass (kg), inertia (3, 3) kg m^2 about the centre of mass in inertial axes, and com
-    (3,) m replace the triangle when given (all three together).
+    side, thickness : m; density : kg/m^3. The plate is centred on ``centre`` (x, y, m),
+    by default the centroid of its joint points; the lower plate lies below the joint
+    points' plane, the upper plate above it. mass (kg), inertia (3, 3) kg m^2 about the
+    centre of mass in inertial axes, and com (3,) m replace the triangle when given (all
+    three together).
     """
 
     side: float = 0.2
@@ -111,6 +112,7 @@ class Plate:
     mass: float | None = None
     inertia: tuple[tuple[float, ...], ...] | None = None
     com: tuple[float, ...] | None = None
+    centre: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -209,8 +211,9 @@ def three_upu_description(geometry: Any, lower_hinge: Hinge,
                         x_axis=(-math.sin(t), math.cos(t), 0.0)))
     return LayoutDescription(
         name="3upu",
-        lower_plate=Plate(g.lower_side, g.lower_thickness, g.density),
-        upper_plate=Plate(g.upper_side, g.upper_thickness, g.density),
+        # on the axis, as MODEL.md places them, whatever the joint angles
+        lower_plate=Plate(g.lower_side, g.lower_thickness, g.density, centre=(0.0, 0.0)),
+        upper_plate=Plate(g.upper_side, g.upper_thickness, g.density, centre=(0.0, 0.0)),
         points=tuple(points), legs=tuple(legs),
         hinge_types=(hinge_type("lower", lower_hinge), hinge_type("upper", upper_hinge)),
         leg_diameter=g.motor_diameter, leg_density=g.density)
@@ -258,7 +261,8 @@ def _table(where: str, raw: Any) -> dict[str, Any]:
 
 def _plate(where: str, raw: Any) -> Plate:
     raw = _table(where, raw)
-    _check_keys(where, raw, {"side", "thickness", "density", "mass", "inertia", "com"})
+    _check_keys(where, raw, {"side", "thickness", "density", "mass", "inertia", "com",
+                             "centre"})
     explicit = [k for k in ("mass", "inertia", "com") if k in raw]
     if explicit and len(explicit) != 3:
         raise ModelError(f"{where}: give mass, inertia and com together (got "
@@ -268,8 +272,9 @@ def _plate(where: str, raw: Any) -> Plate:
     thickness = _number(f"{where}.thickness", raw.get("thickness", p.thickness),
                         positive=True)
     density = _number(f"{where}.density", raw.get("density", p.density), positive=True)
+    centre = _vector(f"{where}.centre", raw["centre"], 2) if "centre" in raw else None
     if not explicit:
-        return Plate(side, thickness, density)
+        return Plate(side, thickness, density, centre=centre)
     inertia_raw = raw["inertia"]
     if isinstance(inertia_raw, list) and len(inertia_raw) == 3 and all(
             isinstance(v, (int, float)) for v in inertia_raw):
@@ -309,14 +314,22 @@ def _hinge_type(where: str, name: str, raw: Any) -> HingeType:
                 _number(f"{where}.{key}[{i}]", item, low=0.0)
             values[key] = v
         return hinge_type(name, Hinge(**values))
-    for label, m in (("stiffness", k), ("damping", c)):
+    law = HingeType(name, k, c)
+    _check_law(where, law)
+    return law
+
+
+def _check_law(where: str, law: HingeType) -> None:
+    """A passive spring-damper: symmetric, positive semi-definite stiffness and damping."""
+    for label, m in (("stiffness", law.stiffness), ("damping", law.damping)):
+        if m.shape != (6, 6) or not np.all(np.isfinite(m)):
+            raise ModelError(f"{where}.{label}: must be 6 x 6 finite numbers")
         if not np.allclose(m, m.T, rtol=1e-12, atol=0.0):
             raise ModelError(f"{where}.{label}: must be symmetric")
         scale = max(float(np.abs(m).max()), 1e-300)
         if np.linalg.eigvalsh(m).min() < -1e-12 * scale:
             raise ModelError(f"{where}.{label}: must be positive semi-definite (a "
                              "passive spring-damper)")
-    return HingeType(name, k, c)
 
 
 def description_from_dict(raw: Any) -> LayoutDescription:
@@ -394,6 +407,8 @@ def description_to_toml(desc: LayoutDescription) -> list[str]:
         lines += ["", f"[layout.{label}]", f"side = {_toml(plate.side)}  # [m]",
                   f"thickness = {_toml(plate.thickness)}  # [m]",
                   f"density = {_toml(plate.density)}  # [kg/m^3]"]
+        if plate.centre is not None:
+            lines.append(f"centre = {_toml(plate.centre)}  # [m] x, y of the plate")
         if plate.mass is not None:
             lines += [f"mass = {_toml(plate.mass)}  # [kg]",
                       f"inertia = {_toml(plate.inertia)}  # [kg m^2] about the com",
@@ -430,6 +445,8 @@ def check_description(desc: LayoutDescription) -> None:
     Geometry only; whether the legs can hold the platform needs the stiffness matrix of
     the assembled layout (:func:`layout.check_holds`).
     """
+    for law in desc.hinge_types:
+        _check_law(f"layout.hinge_types.{law.name}", law)
     names = [n for n, _ in desc.points]
     for n in names:
         if names.count(n) > 1:

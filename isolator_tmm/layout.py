@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from .description import LayoutDescription, Plate, three_upu_description
 from .model import IsolatorModel, ModelError
+from .rotation import skew
 
 Array = NDArray[np.float64]
 
@@ -154,6 +155,8 @@ def _plate_body(name: str, plate: Plate, points: Array, below: bool) -> RigidBod
         return RigidBodySpec(name, plate.mass, np.array(plate.inertia, dtype=float),
                              np.array(plate.com, dtype=float))
     centre = points.mean(axis=0)
+    if plate.centre is not None:
+        centre[:2] = plate.centre
     centre[2] += -0.5 * plate.thickness if below else 0.5 * plate.thickness
     return triangle_plate(name, plate.side, plate.thickness, plate.density, centre)
 
@@ -243,12 +246,9 @@ def stiffness_matrix(layout: Layout) -> tuple[Array, list[str]]:
     def block(body: RigidBodySpec | None, p: Array) -> tuple[int, Array] | None:
         if body is None:
             return None
-        lever_skew = np.array([[0.0, -(p - body.com)[2], (p - body.com)[1]],
-                               [(p - body.com)[2], 0.0, -(p - body.com)[0]],
-                               [-(p - body.com)[1], (p - body.com)[0], 0.0]])
         g = np.zeros((6, 6))
         g[:3, :3] = np.eye(3)
-        g[:3, 3:] = -lever_skew          # theta x (p - c) = -(p - c)^ theta
+        g[:3, 3:] = -skew(p - body.com)  # theta x (p - c) = -(p - c)^ theta
         g[3:, 3:] = np.eye(3)
         return index[id(body)], g
 
@@ -307,3 +307,5 @@ def check_holds(layout: Layout, leg_labels: list[str] | None = None,
                              "freely (a zero-stiffness mode, e.g. spin about the leg "
                              "axis); give its hinges some stiffness in that direction")
         offset += len(br.bodies)
+    raise ModelError("layout: the legs and the platform have a zero-stiffness mode shared "
+                     "by many bodies; give the hinges some stiffness in every direction")

@@ -9,6 +9,7 @@ that names the field, the value and the range.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field, fields, replace
@@ -232,17 +233,30 @@ def validate(model: IsolatorModel) -> IsolatorModel:
             f"solver.output_interval = {s.output_interval!r}: must be >= solver.dt "
             f"= {s.dt!r} s"
         )
+    # the geometry and springs alone decide whether the legs hold the platform; a sweep
+    # that validates many models differing in solver, gravity or damping asks once
+    _check_layout(model.geometry, model.lower_hinge, model.upper_hinge,
+                  replace(model.motor, c_axial=0.0, c_lateral=0.0, actuator_force=()),
+                  model.layout)
+    return model
+
+
+@functools.lru_cache(maxsize=256)
+def _check_layout(geometry: Geometry, lower_hinge: Hinge, upper_hinge: Hinge, motor: Motor,
+                  layout: LayoutDescription | None) -> None:
+    """Refuse a description that cannot work, or legs that cannot hold the platform."""
     from .description import check_description
     from .layout import build_layout, check_holds, model_description
 
+    model = IsolatorModel(geometry=geometry, lower_hinge=lower_hinge,
+                          upper_hinge=upper_hinge, motor=motor, layout=layout)
     desc = model_description(model)
-    if model.layout is not None:
+    if layout is not None:
         check_description(desc)
     lengths = [float(np.linalg.norm(desc.point(leg.upper) - desc.point(leg.lower)))
                for leg in desc.legs]
-    check_holds(build_layout(model), [desc.leg_label(i) for i in range(n)],
+    check_holds(build_layout(model), [desc.leg_label(i) for i in range(len(desc.legs))],
                 length=float(np.mean(lengths)))
-    return model
 
 
 def _coerce(section_type: type, name: str, raw: dict[str, Any]) -> Any:

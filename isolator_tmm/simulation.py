@@ -150,6 +150,8 @@ def solve_static(data: AssemblyData, base_pose: Array, actuator_forces: Array,
     platform_wrench: (6,) optional external dead load on the platform, inertial axes:
     force (N) at its centre of mass, moment (N m).
     """
+    if transfer not in TRANSFERS:
+        raise ValueError(f"transfer = {transfer!r}: must be one of {', '.join(TRANSFERS)}")
     pass_fn = _PASSES[transfer]
     _check_solvable(data, 0.0, static=True)
     n = data.n_branches

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from .assembly import assembly_data
 from .layout import Layout, build_layout, stiffness_matrix
 from .model import IsolatorModel
-from .rotation import angular_velocity_matrix
+from .rotation import angular_velocity_matrix, skew
 from .simulation import model_actuator_forces, solve_static
 
 Array = NDArray[np.float64]
@@ -58,8 +58,7 @@ def _moved(k_com: Array, arm: Array) -> Array:
     K_p = T^T K_C T with T = [[I, -[arm]x], [0, I]].
     """
     t = np.eye(6)
-    t[:3, 3:] = -np.array([[0.0, -arm[2], arm[1]], [arm[2], 0.0, -arm[0]],
-                           [-arm[1], arm[0], 0.0]])
+    t[:3, 3:] = -skew(arm)
     return t.T @ k_com @ t
 
 
