@@ -52,3 +52,16 @@ def test_write_text_atomic_replaces_whole_file(tmp_path: Path) -> None:
     write_text_atomic(path, "b = 2\n")
     assert path.read_text(encoding="utf-8") == "b = 2\n"
     assert [p.name for p in tmp_path.iterdir()] == ["m.toml"]
+
+
+def test_atomic_output_gets_the_mode_of_a_plainly_created_file(tmp_path: Path) -> None:
+    import os
+    import stat
+
+    from isolator_tmm.io import write_text_atomic
+
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    write_text_atomic(tmp_path / "atomic.txt", "x")
+    mode = stat.S_IMODE(os.stat(tmp_path / "atomic.txt").st_mode)
+    assert mode == stat.S_IMODE(os.stat(plain).st_mode)
