@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import elements as el
-from .layout import Layout
+from .layout import Layout, hinge_matrix
 
 Array = NDArray[np.float64]
 
@@ -97,8 +97,8 @@ def assembly_data(layout: Layout) -> AssemblyData:
         b0 += len(br.bodies)
     tops = np.array([br.hinges[-1].position for br in layout.branches])
     p = layout.platform
-    k_full = np.array([_law(h.stiffness) for h in hinges]).reshape(-1, 6, 6)
-    c_full = np.array([_law(h.damping) for h in hinges]).reshape(-1, 6, 6)
+    k_full = np.array([hinge_matrix(h.stiffness) for h in hinges]).reshape(-1, 6, 6)
+    c_full = np.array([hinge_matrix(h.damping) for h in hinges]).reshape(-1, 6, 6)
     eye = np.eye(6, dtype=bool)
     coupled = np.array([bool(np.any(k[~eye] != 0.0) or np.any(c[~eye] != 0.0))
                         for k, c in zip(k_full, c_full, strict=True)], dtype=bool)
@@ -127,12 +127,6 @@ def assembly_data(layout: Layout) -> AssemblyData:
         hinge_damping_matrix=c_full,
         hinge_coupled=coupled,
     )
-
-
-def _law(values: Array) -> Array:
-    """A hinge's stiffness or damping as a (6, 6) matrix: (6,) diagonals or (6, 6)."""
-    v = np.asarray(values, dtype=float)
-    return np.diag(v) if v.ndim == 1 else v.copy()
 
 
 @dataclass

@@ -224,8 +224,11 @@ def output_names(branch_count: int) -> list[str]:
     return names
 
 
-def _hinge_matrix(values: Array) -> Array:
-    return np.diag(values) if values.ndim == 1 else values
+def hinge_matrix(values: Array) -> Array:
+    """A hinge's stiffness or damping as a (6, 6) matrix, from its (6,) diagonal or itself
+    (HingeSpec holds either)."""
+    v = np.asarray(values, dtype=float)
+    return np.diag(v) if v.ndim == 1 else v.copy()
 
 
 def stiffness_matrix(layout: Layout) -> tuple[Array, list[str]]:
@@ -258,7 +261,7 @@ def stiffness_matrix(layout: Layout) -> tuple[Array, list[str]]:
             rot = np.zeros((6, 6))
             rot[:3, :3] = h.frame.T
             rot[3:, 3:] = h.frame.T
-            kh = _hinge_matrix(np.asarray(h.stiffness, dtype=float))
+            kh = hinge_matrix(h.stiffness)
             parts = []
             for body, sign in ((chain[j], -1.0), (chain[j + 1], 1.0)):
                 got = block(body, h.position)
