@@ -62,6 +62,17 @@ def jacobian(fun, z: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
     return jac
 
 
+def _hinge_inputs() -> tuple[np.ndarray, ...]:
+    """A random hinge frame, diagonal law (k, c), velocity history h and input state z."""
+    frame0 = random_frame()
+    k = np.array([3e3, 4e3, 5e3, 20.0, 30.0, 40.0])
+    c = np.array([1.0, 2.0, 3.0, 0.01, 0.02, 0.03])
+    h = RNG.normal(size=6) * 1e-2
+    z = np.concatenate([RNG.normal(size=3) * 0.1, RNG.normal(size=3) * 0.2,
+                        RNG.normal(size=3), RNG.normal(size=3) * 10, [1.0]])
+    return frame0, k, c, h, z
+
+
 def _check_hinge(law, z, frame0, k, c, a1, h, out, d, phi) -> None:
     """The hinge's transfer matrix reproduces the plainly written map (law) at z, its
     Jacobian equals the map's finite differences, and it recovers the deformation."""
@@ -77,12 +88,7 @@ def _check_hinge(law, z, frame0, k, c, a1, h, out, d, phi) -> None:
 
 @pytest.mark.parametrize("a1", [0.0, A1])
 def test_hinge_matrix_is_the_jacobian_of_the_hinge_law(a1: float) -> None:
-    frame0 = random_frame()
-    k = np.array([3e3, 4e3, 5e3, 20.0, 30.0, 40.0])
-    c = np.array([1.0, 2.0, 3.0, 0.01, 0.02, 0.03])
-    h = RNG.normal(size=6) * 1e-2
-    z = np.concatenate([RNG.normal(size=3) * 0.1, RNG.normal(size=3) * 0.2,
-                        RNG.normal(size=3), RNG.normal(size=3) * 10, [1.0]])
+    frame0, k, c, h, z = _hinge_inputs()
     out, d, phi = hinge_map(z, frame0, k, c, a1, h, 2.5)
     _check_hinge(hinge_map, z, frame0, k, c, a1, h, out, d, phi)
 
@@ -131,12 +137,7 @@ def test_coupled_hinge_matrix_is_the_jacobian_of_the_hinge_law(a1: float) -> Non
 
 def test_diagonal_matrix_law_gives_the_uncoupled_hinge() -> None:
     # a (6, 6) diagonal law takes the matrix path; it must match the (6,) path
-    frame0 = random_frame()
-    k = np.array([3e3, 4e3, 5e3, 20.0, 30.0, 40.0])
-    c = np.array([1.0, 2.0, 3.0, 0.01, 0.02, 0.03])
-    h = RNG.normal(size=6) * 1e-2
-    z = np.concatenate([RNG.normal(size=3) * 0.1, RNG.normal(size=3) * 0.2,
-                        RNG.normal(size=3), RNG.normal(size=3) * 10, [1.0]])
+    frame0, k, c, h, z = _hinge_inputs()
     d, phi = RNG.normal(size=3) * 1e-3, RNG.normal(size=3) * 1e-2
     vec = el.hinge_linearisation(frame0, k, c, A1, h, z, d, phi, 1.5)
     mat = el.hinge_linearisation(frame0, np.diag(k), np.diag(c), A1, h, z, d, phi, 1.5)
