@@ -5,9 +5,11 @@ each step calls the pure pass of :mod:`isolator_tmm.assembly` one or more times
 (re-linearising about the latest solution) and then updates velocities and
 accelerations. :func:`simulate` and :func:`static_equilibrium` are the one-call forms.
 
-Two backends compute the same steps: "numba" (:mod:`isolator_tmm.kernel`, compiled, many
-steps per call) and "numpy" (:mod:`isolator_tmm.assembly`, the reference it is checked
-against). The default is numba where it imports.
+Three backends compute the same steps: "c" (:mod:`isolator_tmm.ckernel`, compiled ahead
+of time at install, plain transfer), "numba" (:mod:`isolator_tmm.kernel`, compiled on first
+use and cached, both transfers) and "numpy" (:mod:`isolator_tmm.assembly`, the reference
+both are checked against). The default is the first of them that is built or imports and
+takes the model and transfer.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from .rotation import (
 Array = NDArray[np.float64]
 
 
-BACKENDS = ("numba", "numpy")
+BACKENDS = ("c", "numba", "numpy")
 #: how a pass solves the boundary problem of the branches: "plain" multiplies each
 #: branch's transfer matrices (assembly.run_pass), "riccati" sweeps the Riccati relation
 #: along them (riccati.run_pass_riccati; the compiled kernel has both), which stays
@@ -59,21 +61,25 @@ class SimulationError(RuntimeError):
     """The solver could not continue (diverged, non-finite state, singular system)."""
 
 
-def _load_kernel() -> ModuleType | None:
-    """The compiled kernel module, or None where numba does not import.
+def _load_kernel(name: str = "kernel") -> ModuleType | None:
+    """The compiled kernel module ``name`` ("kernel": numba, "ckernel": C), or None where
+    it does not import (numba missing, the C extension not built).
 
     Imported by name, not by an import statement: the FMU bundles this module with the
     modules it imports and allows only numpy and scipy there (fmu_build); it bundles the
-    kernel as an optional module, which its slave imports only where numba imports.
+    numba kernel as an optional module, which its slave imports only where numba imports.
     """
     try:
-        return importlib.import_module(".kernel", __package__)
+        return importlib.import_module(f".{name}", __package__)
     except ImportError:
         return None
 
 
-def default_backend() -> str:
-    """"numba" where numba imports, else "numpy"."""
+def default_backend(transfer: str = "plain") -> str:
+    """"c" where the C kernel is built (plain transfer only), else "numba" where numba
+    imports, else "numpy"."""
+    if transfer == "plain" and _load_kernel("ckernel") is not None:
+        return "c"
     return "numba" if _load_kernel() is not None else "numpy"
 
 
@@ -214,8 +220,10 @@ class Simulation:
     actuator : t -> (branches,) actuator forces, N, tension positive; default the
         model's constant ``motor.actuator_force``.
     layout : the bodies and hinges; default the 3-UPU built from ``model``.
-    backend : "numba" (compiled kernel) or "numpy" (the reference); default numba where
-        it imports and every hinge law is uncoupled (diagonal), else numpy.
+    backend : "c" (the kernel compiled at install; plain transfer), "numba" (compiled on
+        first use) or "numpy" (the reference); default the first of c, numba that is
+        available and takes the transfer where every hinge law is uncoupled (diagonal),
+        else numpy.
     transfer : "plain" (default, the product of each branch's transfer matrices) or
         "riccati" (the Riccati sweep of :mod:`isolator_tmm.riccati`, for long chains and
         answers reproducible to ~1e-9; on either backend, both in the time steps and in
@@ -240,14 +248,14 @@ class Simulation:
         self.actuator = actuator
         if backend is None:
             # the compiled kernel takes uncoupled hinge laws only
-            backend = default_backend() if self.data.all_diagonal else "numpy"
+            backend = default_backend(transfer) if self.data.all_diagonal else "numpy"
         self.backend = backend
         if self.backend not in BACKENDS:
             raise ValueError(f"backend = {backend!r}: must be one of {', '.join(BACKENDS)}")
-        if self.backend == "numba" and not self.data.all_diagonal:
+        if self.backend != "numpy" and not self.data.all_diagonal:
             coupled = [self.layout.hinges[h].name for h in np.flatnonzero(self.data.hinge_coupled)]
             raise ValueError(
-                f"backend 'numba' takes uncoupled (diagonal) hinge laws only; hinge "
+                f"backend {backend!r} takes uncoupled (diagonal) hinge laws only; hinge "
                 f"{coupled[0]} has a coupled 6 x 6 law: use backend='numpy' (the default "
                 f"for such a model)")
         self._kernel = None
@@ -256,6 +264,15 @@ class Simulation:
             if kernel is None:
                 raise ValueError("backend 'numba' needs numba, which does not import here")
             self._kernel = kernel.Kernel(self.data, riccati=transfer == "riccati")
+        elif self.backend == "c":
+            if transfer != "plain":
+                raise ValueError(f"backend 'c' has the plain transfer only, not {transfer!r}: "
+                                 f"use backend='numba' (the default for it)")
+            ckernel = _load_kernel("ckernel")
+            if ckernel is None:
+                raise ValueError("backend 'c' needs the C kernel, which is not built here "
+                                 "(pip install -e . builds it where a C compiler is found)")
+            self._kernel = ckernel.Kernel(self.data)
         s = model.solver
         self.coefficients = NewmarkCoefficients(s.dt, s.beta, s.gamma)
         self.iterations = s.iterations

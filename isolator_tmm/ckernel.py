@@ -1,0 +1,192 @@
+"""The MS-DT-TMM step compiled ahead of time (``ckernel.c``), called through ctypes.
+
+The same passes as :mod:`isolator_tmm.kernel` (numba) for the plain transfer with
+uncoupled hinge laws, with each branch map's 7 columns held as one 8-lane vector (see
+ckernel.c), built by ``pip install`` (setup.py) with the machine's C compiler. A process
+that uses it pays no compiler start-up (numba's costs about 0.8 s), and ctypes releases the
+GIL during a call, so runs in threads proceed in parallel (batch.run_batch).
+
+Importing this module raises ImportError where the extension was not built (no C
+compiler at install time); simulation.py then falls back to numba or numpy.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+from types import SimpleNamespace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .assembly import AssemblyData, Estimate, History, PassResult
+from .kernel_data import (
+    LEFT_WORKSPACE,
+    NON_FINITE,
+    NOT_CONVERGED,
+    OK,
+    KernelModel,
+    kernel_model,
+    result,
+)
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+LANES = 8   # map columns per vector: 6 unknown loads, the affine column, one zero lane
+
+
+def _library() -> ctypes.CDLL:
+    spec = importlib.util.find_spec(f"{__package__}._ckernel")
+    if spec is None or spec.origin is None:
+        raise ImportError("the C kernel isolator_tmm._ckernel is not built (pip install -e . "
+                          "builds it where a C compiler is found)")
+    lib = ctypes.CDLL(spec.origin)
+    p, i64, f64 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
+    lib.tmm_run_steps.argtypes = [p, p, p, p, f64, f64, f64, i64, i64, p, p, i64, p, p, p,
+                                  f64, p]
+    lib.tmm_run_steps.restype = ctypes.c_int
+    lib.tmm_static.argtypes = [p, p, p, f64, i64]
+    lib.tmm_static.restype = ctypes.c_int
+    lib.tmm_pass.argtypes = [p, f64, f64, p, p]
+    lib.tmm_pass.restype = None
+    return lib
+
+
+_LIB = _library()
+
+# tmm_t of ckernel.c, field by field: sizes, model arrays, work arrays
+_SIZES = ("n", "points", "nh", "nb", "max_h", "max_b")
+_MODEL = ("branch_hinges", "branch_bodies", "branch_body_count", "motor_hinges",
+          "hinge_actuator", "base_points", "hinge_frames", "hinge_stiffness", "hinge_damping",
+          "body_mass", "body_inertia", "body_l_ic", "body_l_io", "platform_inertia",
+          "platform_l_inputs", "platform_l_ic", "gravity")
+_WORK = ("z", "y", "rc", "comp", "system", "scaled", "rhs", "sol", "rows", "cols", "r_tmp",
+         "c_tmp", "arms", "states", "body_u", "hinge_u", "platform_u", "loads", "body_b",
+         "body_h", "hinge_b", "hinge_h", "platform_b", "platform_h", "outputs")
+
+
+class _Struct(ctypes.Structure):
+    _fields_ = ([(name, ctypes.c_int64) for name in _SIZES]
+                + [(name, ctypes.c_void_p) for name in _MODEL]
+                + [("platform_mass", ctypes.c_double)]
+                + [(name, ctypes.c_void_p) for name in _WORK]
+                + [("scaled_steps", ctypes.c_void_p)])
+
+
+def workspace(data: AssemblyData) -> SimpleNamespace:
+    """Work arrays of the C kernel (kernel.Workspace's, maps row by row in LANES lanes)."""
+    n, points = data.n_branches, data.max_points
+    nh, nb = len(data.hinge_frames), len(data.body_mass)
+    size = 6 * n
+    states = np.full((2, n, points, 13), np.nan)
+    for j, p in enumerate(data.branch_points):
+        states[:, j, :p] = 0.0
+        states[:, j, :p, 12] = 1.0
+    z = np.zeros
+    return SimpleNamespace(
+        z=z((n, points, 12, LANES)), y=z((nh, 6, LANES)), rc=z((nb, 3, LANES)), comp=z((nh, 6)),
+        system=z((size, size)), scaled=z((size, size)), rhs=z(size), sol=z(size),
+        rows=z(size), cols=z(size), r_tmp=z(size), c_tmp=z(size), arms=z((n, 6)),
+        states=states, body_u=z((2, nb, 6)), hinge_u=z((2, nh, 6)), platform_u=z((2, 6)),
+        loads=z((2, n, 6)), body_b=z((nb, 6)), body_h=z((nb, 6)), hinge_b=z((nh, 6)),
+        hinge_h=z((nh, 6)), platform_b=z(6), platform_h=z(6), outputs=z(2 * n + 9),
+        scaled_steps=np.zeros(1, dtype=np.int64))
+
+
+def _pointer(a: np.ndarray, dtype: type, name: str) -> int:
+    """The data address of a C-contiguous array of dtype (checked: C reads it raw)."""
+    if a.dtype != dtype or not a.flags.c_contiguous:
+        raise ValueError(f"{name}: need a C-contiguous {np.dtype(dtype).name} array")
+    return a.ctypes.data
+
+
+class Kernel:
+    """The C solver bound to one layout: its constants and work arrays; the interface of
+    kernel.Kernel (plain transfer, uncoupled hinge laws)."""
+
+    OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED = OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED
+
+    def __init__(self, data: AssemblyData) -> None:
+        if not data.all_diagonal:
+            raise ValueError("the C kernel takes uncoupled (diagonal) hinge laws only")
+        self.data = data
+        self.model: KernelModel = kernel_model(data)
+        self.ws = workspace(data)
+        m = self.model
+        st = _Struct()
+        sizes = (data.n_branches, data.max_points, len(data.hinge_frames), len(data.body_mass),
+                 m.branch_hinges.shape[1], m.branch_bodies.shape[1])
+        for name, value in zip(_SIZES, sizes, strict=True):
+            setattr(st, name, value)
+        for name in _MODEL:
+            a = getattr(m, name)
+            setattr(st, name, _pointer(a, a.dtype.type, name))
+        st.platform_mass = m.platform_mass
+        for name in _WORK:
+            setattr(st, name, _pointer(getattr(self.ws, name), np.float64, name))
+        st.scaled_steps = _pointer(self.ws.scaled_steps, np.int64, "scaled_steps")
+        self._struct = st          # the arrays it points into live in self.model, self.ws
+        self._ref = ctypes.byref(st)
+        self._done = ctypes.c_int64(0)
+
+    def static(self, base_pose: Array, actuator_forces: Array, tolerance: float = 1e-13,
+               max_passes: int = 100) -> tuple[int, PassResult]:
+        """(status, result) of simulation.solve_static's iteration."""
+        pose = np.ascontiguousarray(base_pose, dtype=np.float64)
+        forces = np.ascontiguousarray(actuator_forces, dtype=np.float64)
+        status = _LIB.tmm_static(self._ref, pose.ctypes.data, forces.ctypes.data,
+                                 float(tolerance), int(max_passes))
+        return status, result(self.ws)
+
+    def load(self, last: PassResult) -> None:
+        """Take ``last.states`` as the linearisation point of the next step."""
+        valid = ~np.isnan(self.ws.states[0])
+        self.ws.states[0][valid] = np.asarray(last.states)[valid]
+
+    def run(self, body: Array, hinge: Array, platform: Array, dt: float, beta: float,
+            gamma: float, iterations: int, poses: Array, forces: Array, sample: IntArray,
+            samples: Array, sample_states: Array, workspace_limit: float) -> tuple[int, int]:
+        """kernel._run_steps on the loaded state; body, hinge, platform change in place."""
+        n_steps = poses.shape[0]
+        if forces.shape[0] != n_steps or sample.shape[0] != n_steps:
+            raise ValueError("poses, forces and sample need one row per step")
+        f64 = np.float64
+        states = _pointer(sample_states, f64, "sample_states") if len(sample_states) else None
+        status = _LIB.tmm_run_steps(
+            self._ref, _pointer(body, f64, "body"), _pointer(hinge, f64, "hinge"),
+            _pointer(platform, f64, "platform"), dt, beta, gamma, iterations, n_steps,
+            _pointer(poses, f64, "poses"), _pointer(forces, f64, "forces"),
+            forces.shape[1] if forces.ndim == 2 else 0, _pointer(sample, np.int64, "sample"),
+            _pointer(samples, f64, "samples"), states, workspace_limit,
+            ctypes.byref(self._done))
+        return status, self._done.value
+
+    def outputs(self) -> Array:
+        """The MODEL.md outputs of the last step run."""
+        return self.ws.outputs.copy()
+
+    def result(self) -> PassResult:
+        """The last accepted pass (copies)."""
+        return result(self.ws)
+
+
+def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: float,
+             base_pose: Array, actuator_forces: Array) -> PassResult:
+    """assembly.run_pass in C: one pass about ``est`` (for checks; allocates)."""
+    k = Kernel(data)
+    ws = k.ws
+    ws.states[0][...] = np.where(np.isnan(ws.states[0]), np.nan, est.states)
+    ws.body_u[1][:, 3:] = est.body_theta
+    ws.hinge_u[1][:, :3] = est.hinge_d
+    ws.hinge_u[1][:, 3:] = est.hinge_phi
+    ws.platform_u[1][3:] = est.platform_theta
+    ws.body_b[...] = hist.body_b
+    ws.body_h[...] = hist.body_h
+    ws.hinge_h[...] = hist.hinge_h
+    ws.platform_b[...] = hist.platform_b
+    ws.platform_h[...] = hist.platform_h
+    pose = np.ascontiguousarray(base_pose, dtype=np.float64)
+    forces = np.ascontiguousarray(actuator_forces, dtype=np.float64)
+    _LIB.tmm_pass(k._ref, float(a0), float(a1), pose.ctypes.data, forces.ctypes.data)
+    return result(ws, 1)

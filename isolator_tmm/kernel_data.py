@@ -1,0 +1,96 @@
+"""The constant arrays of a layout in the form the compiled kernels take (numba and C).
+
+Kept apart from :mod:`isolator_tmm.kernel` so that the C kernel (:mod:`isolator_tmm.ckernel`)
+can use them without importing numba.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .assembly import AssemblyData, PassResult
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+# status codes of the compiled loops
+OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED = 0, 1, 2, 3
+# KernelModel.transfer: how a pass solves the boundary problem (simulation.TRANSFERS)
+PLAIN, RICCATI = 0, 1
+
+
+class KernelModel(NamedTuple):
+    """Constant arrays of a layout for the compiled code (from an AssemblyData).
+
+    ``branch_hinges[j, k]`` and ``branch_bodies[j, k]`` are the hinge and body indices of
+    branch j, base to platform, padded with -1; ``branch_body_count[j]`` bodies and one hinge
+    more per branch. Units as in AssemblyData. ``transfer`` selects the pass: PLAIN (the
+    branch maps of the bottom loads, assembly.run_pass) or RICCATI (the sweep of
+    riccati.run_pass_riccati).
+    """
+
+    branch_hinges: IntArray      # (n, max hinges)
+    branch_bodies: IntArray      # (n, max bodies)
+    branch_body_count: IntArray  # (n,)
+    motor_hinges: IntArray       # (n,)
+    base_points: Array           # (n, 3)
+    hinge_frames: Array          # (H, 3, 3)
+    hinge_stiffness: Array       # (H, 6)
+    hinge_damping: Array         # (H, 6)
+    hinge_actuator: IntArray     # (H,)
+    body_mass: Array             # (B,)
+    body_inertia: Array          # (B, 3, 3)
+    body_l_ic: Array             # (B, 3)
+    body_l_io: Array             # (B, 3)
+    platform_mass: float
+    platform_inertia: Array      # (3, 3)
+    platform_l_inputs: Array     # (n, 3)
+    platform_l_ic: Array         # (3,)
+    gravity: Array               # (3,)
+    transfer: int                # PLAIN or RICCATI
+
+
+def kernel_model(data: AssemblyData, riccati: bool = False) -> KernelModel:
+    """The constant arrays of ``data`` in the dtypes and layout the compiled code needs;
+    ``riccati`` selects the Riccati pass (KernelModel.transfer)."""
+    n = data.n_branches
+    max_h = max(len(h) for h in data.branch_hinges)
+    max_b = max(max((len(b) for b in data.branch_bodies), default=0), 1)
+    hinges = np.full((n, max_h), -1, dtype=np.int64)
+    bodies = np.full((n, max_b), -1, dtype=np.int64)
+    for j in range(n):
+        if len(data.branch_hinges[j]) != len(data.branch_bodies[j]) + 1:
+            raise ValueError(f"branch {j}: need one hinge more than bodies")
+        hinges[j, :len(data.branch_hinges[j])] = data.branch_hinges[j]
+        bodies[j, :len(data.branch_bodies[j])] = data.branch_bodies[j]
+    frames = np.ascontiguousarray(data.hinge_frames, dtype=np.float64)
+    # the mid-frame algebra (F^T F = I) needs orthonormal hinge frames, as layouts give
+    error = np.abs(np.einsum("hki,hkj->hij", frames, frames) - np.eye(3)).max(initial=0.0)
+    if error > 1e-10:
+        raise ValueError(f"hinge frames must be orthonormal (error {error:.1e})")
+
+    def f(a: Array, *shape: int) -> Array:
+        return np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(shape))
+
+    nh, nb = len(data.hinge_frames), len(data.body_mass)
+    return KernelModel(
+        hinges, bodies,
+        np.array([len(b) for b in data.branch_bodies], dtype=np.int64),
+        np.ascontiguousarray(data.motor_hinges, dtype=np.int64),
+        f(data.base_points, n, 3), frames, f(data.hinge_stiffness, nh, 6),
+        f(data.hinge_damping, nh, 6), np.ascontiguousarray(data.hinge_actuator, dtype=np.int64),
+        f(data.body_mass, nb), f(data.body_inertia, nb, 3, 3), f(data.body_l_ic, nb, 3),
+        f(data.body_l_io, nb, 3), float(data.platform_mass), f(data.platform_inertia, 3, 3),
+        f(data.platform_l_inputs, n, 3), f(data.platform_l_ic, 3), f(data.gravity, 3),
+        RICCATI if riccati else PLAIN)
+
+
+def result(ws: Any, buffer: int = 0) -> PassResult:
+    """A PassResult (copies) of one result buffer of a kernel's work arrays (any object
+    with the states, body_u, hinge_u, platform_u and loads arrays of kernel.Workspace)."""
+    return PassResult(ws.body_u[buffer].copy(), ws.hinge_u[buffer].copy(),
+                      ws.platform_u[buffer].copy(), ws.loads[buffer].copy(),
+                      ws.states[buffer].copy(), float("nan"))

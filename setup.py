@@ -1,0 +1,46 @@
+"""Build of the C kernel (isolator_tmm/ckernel.c); everything else is in pyproject.toml.
+
+The extension is optional: without a working C compiler the install goes on and the
+package runs on numba or numpy (simulation.default_backend). It is compiled for the
+machine it is installed on (-march=native where the compiler takes it): the kernel's
+8-lane map vectors then use the widest vector registers there.
+"""
+
+from __future__ import annotations
+
+import os
+
+from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
+
+
+class NativeBuildExt(build_ext):
+    """build_ext with -march=native where the compiler accepts it."""
+
+    def build_extensions(self) -> None:
+        flags = ["-O3", "-ffp-contract=fast", "-std=c11"]
+        if os.environ.get("ISOLATOR_TMM_PORTABLE") is None and self._accepts("-march=native"):
+            flags.append("-march=native")
+        for ext in self.extensions:
+            ext.extra_compile_args = flags + list(ext.extra_compile_args or [])
+        super().build_extensions()
+
+    def _accepts(self, flag: str) -> bool:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            src = os.path.join(tmp, "probe.c")
+            with open(src, "w") as f:
+                f.write("int main(void) { return 0; }\n")
+            try:
+                self.compiler.compile([src], output_dir=tmp, extra_postargs=[flag])
+            except Exception:
+                return False
+        return True
+
+
+setup(
+    ext_modules=[Extension("isolator_tmm._ckernel", ["isolator_tmm/ckernel.c"],
+                           libraries=["m"], optional=True)],
+    cmdclass={"build_ext": NativeBuildExt},
+)
