@@ -41,6 +41,7 @@ class NativeBuildExt(build_ext):
 
 setup(
     ext_modules=[Extension("isolator_tmm._ckernel", ["isolator_tmm/ckernel.c"],
-                           libraries=["m"], optional=True)],
+                           depends=["isolator_tmm/ckernel.h"], libraries=["m"],
+                           optional=True)],
     cmdclass={"build_ext": NativeBuildExt},
 )

@@ -17,8 +17,9 @@
  */
 #include <Python.h>   /* first, as Python asks; only for the module stub at the end */
 #include <math.h>
-#include <stdint.h>
 #include <string.h>
+
+#include "ckernel.h"
 
 #define NCOL 7
 #define AFF 6
@@ -27,7 +28,6 @@
  * counted in the work arrays, so that the answer does not depend on how the steps are
  * split into calls */
 #define RESCALE_STEPS 256
-enum { OK = 0, NON_FINITE = 1, LEFT_WORKSPACE = 2, NOT_CONVERGED = 3 };
 
 /* reduced alignment: numpy guarantees 8 bytes, not 64 */
 typedef double v8 __attribute__((vector_size(64), aligned(8)));
@@ -37,28 +37,6 @@ typedef struct { v8 x[3]; } V3;         /* a 3-vector per map column */
 
 static const v8 E6 = {0, 0, 0, 0, 0, 0, 1, 0};
 
-typedef struct {
-    int64_t n, points, nh, nb, max_h, max_b;
-    const int64_t *branch_hinges, *branch_bodies, *branch_body_count, *motor_hinges;
-    const int64_t *hinge_actuator;
-    const double *base_points, *hinge_frames, *hinge_stiffness, *hinge_damping;
-    const double *body_mass, *body_inertia, *body_l_ic, *body_l_io;
-    const double *platform_inertia, *platform_l_inputs, *platform_l_ic, *gravity;
-    double platform_mass;
-    /* work arrays */
-    double *z;          /* (n, points, 12, 8) branch maps */
-    double *y;          /* (nh, 6, 8) hinge (d, phi) maps */
-    double *rc;         /* (nb, 3, 8) body centre maps */
-    double *comp;       /* (nh, 6) */
-    double *system, *scaled;            /* (6n, 6n) */
-    double *rhs, *sol, *rows, *cols, *r_tmp, *c_tmp;   /* (6n,) */
-    double *arms;       /* (n, 6) */
-    double *states;     /* (2, n, points, 13) */
-    double *body_u, *hinge_u, *platform_u, *loads;     /* (2, nb, 6) (2, nh, 6) (2, 6) (2, n, 6) */
-    double *body_b, *body_h, *hinge_b, *hinge_h, *platform_b, *platform_h;
-    double *outputs;    /* (2n + 9,) */
-    int64_t *scaled_steps;  /* (1,) steps since the last equilibration */
-} tmm_t;
 
 /* ---------------------------------------------------------------- scalar 3-algebra */
 /* max and clamp by comparison: libm's fmax handles NaN, is a call, and is not needed
