@@ -212,10 +212,7 @@ static void hinge(const v8 *zin, v8 *zout, v8 *ymap, d9 frame, d3 s_t, d3 s_r, d
     double cz = a00 / rho, sz = a10 / rho;
     double icy = 1.0 / cy;
     d9 h_out_inv = {{cz * icy, sz * icy, 0.0, -sz, cz, 0.0, cz * sy * icy, sz * sy * icy, 1.0}};
-    d9 w_theta = mm(h_out_inv, h_in);
-    d9 w_phi = mm(h_out_inv, mm(g, jr));
     d3 q_l = mtv(f, q_e);
-    d9 bm = mtm(f, h_in);
     d3 stretch = mv(f, d);
     d3 mm_l = sub(mtv(f, m_e), scale(0.5, cross(d, q_l)));
     double qd = 0.5 * dot(q_l, d);
@@ -240,7 +237,10 @@ static void hinge(const v8 *zin, v8 *zout, v8 *ymap, d9 frame, d3 s_t, d3 s_r, d
     V3 dth = vaff(zt, scale(-1.0, th_in));
     V3 dm = vaff(zm, scale(-1.0, m_e));
     V3 dq = vaff(zq, scale(-1.0, q_e));
-    V3 av = vmv(bm, dth);
+    /* products with the columns rather than 3 x 3 products first: fewer operations, and
+     * vector ones (omega_I = H_I dtheta, av = F^T omega_I) */
+    V3 w_in = vhv(h_in, dth);
+    V3 av = vmtv(f, w_in);
     V3 qlv = vmtv(f, dq);
     V3 rt = vaff(vhad(s_t, vadd(vcross_sv(q_l, av), qlv)), g_t);
     V3 rr = vaff(vhad(s_r, vsub(vadd(vmv(mw, av), vmtv(f, dm)), vcross_sv(half_d, qlv))), g_r);
@@ -248,7 +248,8 @@ static void hinge(const v8 *zin, v8 *zout, v8 *ymap, d9 frame, d3 s_t, d3 s_r, d
     V3 dd = vsub(vscale(-1.0, rt), vmv(b12, dphi));
     V3 omega = vadd(av, vmv(jh, dphi));
     V3 ds = vmv(f, vadd(dd, vcross_vs(omega, d)));
-    V3 th_o = vaff(vadd(vmv(w_theta, dth), vmv(w_phi, dphi)), th_out);
+    /* dtheta_O = H_O^-1 (omega_I + A_O R0 J_r(phi) dphi) */
+    V3 th_o = vaff(vmv(h_out_inv, vadd(w_in, vmv(g, vmv(jr, dphi)))), th_out);
     V3 r_o = vaff(vadd(zr, ds), stretch);
     V3 m_o = vadd(vsub(zm, vcross_sv(stretch, zq)), vcross_sv(q_e, ds));
     vstore(zout, 0, r_o);

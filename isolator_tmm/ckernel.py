@@ -36,12 +36,16 @@ IntArray = NDArray[np.int64]
 LANES = 8   # map columns per vector: 6 unknown loads, the affine column, one zero lane
 
 
-def _library() -> ctypes.CDLL:
-    spec = importlib.util.find_spec(f"{__package__}._ckernel")
-    if spec is None or spec.origin is None:
-        raise ImportError("the C kernel isolator_tmm._ckernel is not built (pip install -e . "
-                          "builds it where a C compiler is found)")
-    lib = ctypes.CDLL(spec.origin)
+def load_library(path: str | None = None) -> ctypes.CDLL:
+    """The built extension (or the shared library at ``path``, for benchmarks of a variant)
+    with the prototypes of its entry points."""
+    if path is None:
+        spec = importlib.util.find_spec(f"{__package__}._ckernel")
+        if spec is None or spec.origin is None:
+            raise ImportError("the C kernel isolator_tmm._ckernel is not built (pip install "
+                              "-e . builds it where a C compiler is found)")
+        path = spec.origin
+    lib = ctypes.CDLL(path)
     p, i64, f64 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
     lib.tmm_run_steps.argtypes = [p, p, p, p, f64, f64, f64, i64, i64, p, p, i64, p, p, p,
                                   f64, p]
@@ -53,7 +57,7 @@ def _library() -> ctypes.CDLL:
     return lib
 
 
-_LIB = _library()
+_LIB = load_library()
 
 # tmm_t of ckernel.c, field by field: sizes, model arrays, work arrays
 _SIZES = ("n", "points", "nh", "nb", "max_h", "max_b")
