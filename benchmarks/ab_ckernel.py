@@ -8,6 +8,9 @@ Each argument is a shared library built from a variant of isolator_tmm/ckernel.c
 runs of 2000 steps (paper's case) per variant, for the 3-UPU and the hexapod: on a shared
 machine only ratios within one run mean anything.
 """
+
+from __future__ import annotations
+
 import sys
 import time
 
@@ -15,13 +18,24 @@ from isolator_tmm import ckernel
 from isolator_tmm.description import preset_model
 from isolator_tmm.simulation import Simulation
 
-libs = {p: ckernel.load_library(p) for p in sys.argv[1:]}
-for name in ("3upu", "hexapod"):
-    m = preset_model(name)
-    best = {p: 1e9 for p in libs}
-    for rep in range(5):
-        for p, lib in libs.items():
-            ckernel._LIB = lib
-            sim = Simulation(m, backend="c")
-            t0 = time.perf_counter(); sim.run(t_end=0.2); best[p] = min(best[p], time.perf_counter() - t0)
-    print(name, "  ".join(f"{p.split('/')[-1]}: {best[p]/2000*1e6:.2f} us" for p in libs))
+STEPS = 2000
+
+
+def main(paths: list[str]) -> None:
+    libs = {p: ckernel.load_library(p) for p in paths}
+    for name in ("3upu", "hexapod"):
+        model = preset_model(name)
+        best = dict.fromkeys(libs, float("inf"))
+        for _ in range(5):
+            for path, lib in libs.items():
+                ckernel._LIB = lib
+                sim = Simulation(model, backend="c")
+                t0 = time.perf_counter()
+                sim.run(t_end=STEPS * model.solver.dt)
+                best[path] = min(best[path], time.perf_counter() - t0)
+        print(name, "  ".join(f"{p.split('/')[-1]}: {best[p] / STEPS * 1e6:.2f} us/step"
+                              for p in libs))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
