@@ -488,12 +488,35 @@ static void solve_boundary(tmm_t *w, int equilibrate) {
     for (int64_t i = 0; i < size; i++) x[i] *= cols[i];
 }
 
-/* out[i] = map row i . (x, 1, 0): a quantity from its map and the bottom loads */
+/* The lane sums of up to 8 rows, as one vector: lane i = sum of rows[i]'s lanes. A
+ * shuffle-and-add tree (14 shuffles, 7 additions for 8 rows) instead of 7 scalar
+ * additions per row after extracting each lane. */
+typedef int64_t i8v __attribute__((vector_size(64)));
+static inline v8 lane_sums(v8 r0, v8 r1, v8 r2, v8 r3, v8 r4, v8 r5, v8 r6, v8 r7) {
+    const i8v ev = {0, 8, 2, 10, 4, 12, 6, 14}, od = {1, 9, 3, 11, 5, 13, 7, 15};
+    const i8v lo2 = {0, 1, 8, 9, 4, 5, 12, 13}, hi2 = {2, 3, 10, 11, 6, 7, 14, 15};
+    const i8v lo4 = {0, 1, 2, 3, 8, 9, 10, 11}, hi4 = {4, 5, 6, 7, 12, 13, 14, 15};
+    v8 a0 = __builtin_shuffle(r0, r1, ev) + __builtin_shuffle(r0, r1, od);
+    v8 a1 = __builtin_shuffle(r2, r3, ev) + __builtin_shuffle(r2, r3, od);
+    v8 a2 = __builtin_shuffle(r4, r5, ev) + __builtin_shuffle(r4, r5, od);
+    v8 a3 = __builtin_shuffle(r6, r7, ev) + __builtin_shuffle(r6, r7, od);
+    v8 b0 = __builtin_shuffle(a0, a1, lo2) + __builtin_shuffle(a0, a1, hi2);
+    v8 b1 = __builtin_shuffle(a2, a3, lo2) + __builtin_shuffle(a2, a3, hi2);
+    /* b0: rows 0-3 over lanes 0-3, then over lanes 4-7; b1 the same for rows 4-7 */
+    return __builtin_shuffle(b0, b1, lo4) + __builtin_shuffle(b0, b1, hi4);
+}
+
+/* out[i] = map row i . (x, 1, 0), i < rows (<= 12): a quantity from its map and the
+ * bottom loads */
 static inline void apply_map(const v8 *zmap, int rows, const double *x, double *out) {
     v8 xv = {x[0], x[1], x[2], x[3], x[4], x[5], 1.0, 0.0};
-    for (int i = 0; i < rows; i++) {
-        v8 p = zmap[i] * xv;
-        out[i] = p[AFF] + p[0] + p[1] + p[2] + p[3] + p[4] + p[5];
+    v8 p[16] = {0};
+    for (int i = 0; i < rows; i++) p[i] = zmap[i] * xv;
+    v8 s = lane_sums(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]);
+    for (int i = 0; i < rows && i < 8; i++) out[i] = s[i];
+    if (rows > 8) {
+        s = lane_sums(p[8], p[9], p[10], p[11], p[12], p[13], p[14], p[15]);
+        for (int i = 8; i < rows; i++) out[i] = s[i - 8];
     }
 }
 
