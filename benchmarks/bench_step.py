@@ -1,21 +1,22 @@
-"""Cost of one MS-DT-TMM step on both backends, of a whole 10 s simulate process, and Exudyn.
+"""Cost of one MS-DT-TMM step on each backend, of a whole 10 s simulate process, and Exudyn.
 
     python benchmarks/bench_step.py [--steps 5000] [--numpy-steps 200] [--repeat 3]
                                     [--t-end 10] [--exudyn-t-end 1] [--cold]
                                     [--transfer plain|riccati|both]
 
 Prints, for the paper's case at dt = 1e-4 s, measured in one run (the machine is shared,
-so only figures of one run compare): microseconds per step of the numba and numpy
-backends side by side (``--transfer``: with the plain product, the Riccati sweep, or
-both, each on the 3-UPU and on the hexapod preset), the floating-point operations of one
-compiled step (counted by
-running the kernel's own Python source on counting numbers, see :func:`count_flops`), the
-resulting GFLOP/s, the wall time of a whole ``isolator-tmm simulate --t-end 10 --out
-x.csv`` process with a warm numba cache (``python -m isolator_tmm`` where the console
-script is not installed) split into start-up and stepping, and, where Exudyn is installed,
-Exudyn's wall time for ``--exudyn-t-end`` simulated seconds of the same model against the
-compiled DT-TMM's (in process, cache warm). ``--cold`` also times a first-ever start with
-an empty cache.
+so only figures of one run compare): microseconds per step of the C kernel (compiled at
+install, plain transfer only), the numba kernel and the numpy reference side by side
+(``--transfer``: with the plain product, the Riccati sweep, or both, each on the 3-UPU and
+on the hexapod preset), the floating-point operations of one compiled step (counted by
+running the numba kernel's own Python source on counting numbers, see
+:func:`count_flops`; the C kernel does the same arithmetic, 8 map columns per vector
+instruction) and the resulting GFLOP/s of each compiled backend, the wall time of a whole
+``isolator-tmm simulate --t-end 10 --out x.csv`` process (the default backend; ``python -m
+isolator_tmm`` where the console script is not installed) split into start-up and
+stepping, and, where Exudyn is installed, Exudyn's wall time for ``--exudyn-t-end``
+simulated seconds of the same model against the DT-TMM's on the C and numba backends (in
+process, caches warm). ``--cold`` also times a first-ever start with an empty numba cache.
 """
 
 from __future__ import annotations
@@ -38,9 +39,10 @@ import numpy as np
 from isolator_tmm import kernel
 from isolator_tmm.description import preset_model
 from isolator_tmm.model import IsolatorModel
-from isolator_tmm.simulation import Simulation
+from isolator_tmm.simulation import Simulation, default_backend
 
 ROOT = Path(__file__).resolve().parents[1]
+KERNEL_MODULE = {"c": "ckernel", "numba": "kernel", "numpy": "assembly"}
 
 
 # ------------------------------------------------------------------ flop counting
@@ -143,10 +145,11 @@ def command(t_end: float, out: Path) -> list[str]:
     return [*head, "simulate", "--t-end", f"{t_end:g}", "--out", str(out)]
 
 
-def exudyn_ratio(t_end: float, repeat: int) -> tuple[float, float] | None:
-    """(Exudyn s, compiled DT-TMM s) of wall time for t_end simulated s of the paper's case,
-    best of ``repeat``, or None without Exudyn. Both include building the model and the
-    static start; the DT-TMM's numba cache is warm."""
+def exudyn_ratio(t_end: float, repeat: int, backends: tuple[str, ...]
+                 ) -> tuple[float, dict[str, float]] | None:
+    """(Exudyn s, {backend: DT-TMM s}) of wall time for t_end simulated s of the paper's
+    case, best of ``repeat``, or None without Exudyn. Each includes building the model and
+    the static start; compiled code is loaded outside the timing."""
     try:
         from isolator_tmm.validation.exudyn_model import simulate_exudyn
     except ImportError:
@@ -156,15 +159,19 @@ def exudyn_ratio(t_end: float, repeat: int) -> tuple[float, float] | None:
     from isolator_tmm.simulation import simulate
 
     model = IsolatorModel().with_solver(dt=1e-4, t_end=t_end)
-    t_exu = t_tmm = math.inf
+    for backend in backends:
+        simulate(model.with_solver(t_end=1e-3), backend=backend)
+    t_exu = math.inf
+    t_tmm = dict.fromkeys(backends, math.inf)
     for _ in range(repeat):
         start = time.perf_counter()
         simulate_exudyn(build_layout(model), paper_base_motion(), t_end=t_end, dt=1e-4,
                         output_interval=1e-3)
         t_exu = min(t_exu, time.perf_counter() - start)
-        start = time.perf_counter()
-        simulate(model)
-        t_tmm = min(t_tmm, time.perf_counter() - start)
+        for backend in backends:
+            start = time.perf_counter()
+            simulate(model, backend=backend)
+            t_tmm[backend] = min(t_tmm[backend], time.perf_counter() - start)
     return t_exu, t_tmm
 
 
@@ -176,7 +183,8 @@ def wall(argv: list[str], env: dict[str, str]) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=5000, help="numba steps per timing")
+    parser.add_argument("--steps", type=int, default=5000,
+                        help="compiled steps per timing")
     parser.add_argument("--numpy-steps", type=int, default=200, help="numpy steps per timing")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--t-end", type=float, default=10.0, help="simulated s of the process")
@@ -189,24 +197,35 @@ def main() -> None:
     args = parser.parse_args()
 
     transfers = ("plain", "riccati") if args.transfer == "both" else (args.transfer,)
+    compiled = ("c", "numba") if default_backend() == "c" else ("numba",)
     print("dt = 1e-4 s, 2 passes per step; us per step, best of "
-          f"{args.repeat} (all figures of this run)")
-    print(f"{'model':8s} {'transfer':9s} {'numba':>9s} {'numpy':>9s} {'numpy/numba':>12s}")
+          f"{args.repeat} (all figures of this run; the C kernel has the plain transfer only)")
+    print(f"{'model':8s} {'transfer':9s} {'c':>8s} {'numba':>8s} {'numpy':>9s} "
+          f"{'numba/c':>8s} {'numpy/c':>8s}")
+    per_step: dict[tuple[str, str, str], float] = {}
     for preset in ("3upu", "hexapod"):
         for transfer in transfers:
-            t_nb = us_per_step("numba", args.steps, args.repeat, transfer, preset)
-            t_np = us_per_step("numpy", args.numpy_steps, args.repeat, transfer, preset)
-            print(f"{preset:8s} {transfer:9s} {t_nb:9.2f} {t_np:9.1f} {t_np / t_nb:12.1f}")
+            row = {b: us_per_step(b, args.steps, args.repeat, transfer, preset)
+                   for b in compiled if b != "c" or transfer == "plain"}
+            row["numpy"] = us_per_step("numpy", args.numpy_steps, args.repeat, transfer,
+                                       preset)
+            per_step.update({(preset, transfer, b): t for b, t in row.items()})
+            t_c = row.get("c", math.nan)
+            print(f"{preset:8s} {transfer:9s} {t_c:8.2f} {row['numba']:8.2f} "
+                  f"{row['numpy']:9.1f} {row['numba'] / t_c:8.2f} {row['numpy'] / t_c:8.1f}")
     for transfer in transfers:
-        sim = Simulation(IsolatorModel().with_solver(dt=1e-4), transfer=transfer)
+        sim = Simulation(IsolatorModel().with_solver(dt=1e-4), backend="numba",
+                         transfer=transfer)
         sim.run(t_end=0.01)                   # a state in motion, not the static one
         ops = count_flops(sim)
         flops = ops["arith"] + ops["sqrt"]
-        t_nb = us_per_step("numba", args.steps, args.repeat, transfer)
+        rates = ", ".join(f"{b} {flops / (per_step[('3upu', transfer, b)] * 1e-6) / 1e9:.2f}"
+                          for b in compiled if ("3upu", transfer, b) in per_step)
         print(f"3upu {transfer}: floating-point operations per compiled step: {flops} "
               f"(+ - * / and sqrt; plus {ops['transcendental']} sin/cos/atan2/asin/hypot "
-              f"calls); {flops / (t_nb * 1e-6) / 1e9:.2f} GFLOP/s")
-    print("(the process below runs the CLI's default, the plain transfer)")
+              f"calls); GFLOP/s: {rates}")
+    print(f"(the process below runs the CLI's defaults: the plain transfer on backend "
+          f"{default_backend()!r})")
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     with tempfile.TemporaryDirectory() as tmp:
@@ -215,8 +234,9 @@ def main() -> None:
         wall(argv, env)                           # warm the cache
         warm = min(wall(argv, env) for _ in range(args.repeat))
         start_up = min(wall(command(1e-4, out), env) for _ in range(args.repeat))
+        kernel_module = KERNEL_MODULE[default_backend()]
         imports = min(wall([sys.executable, "-c", "import isolator_tmm.cli, "
-                            "isolator_tmm.simulation, isolator_tmm.kernel"], env)
+                            f"isolator_tmm.simulation, isolator_tmm.{kernel_module}"], env)
                       for _ in range(args.repeat))
         (Path(tmp) / "floor_mod.py").write_text(_NUMBA_FLOOR)
         floor = [sys.executable, "-c", "import floor_mod; floor_mod.f(1.0)"]
@@ -227,20 +247,21 @@ def main() -> None:
               f"({args.t_end / 1e-4:.0f} steps; {args.t_end / warm:.1f} simulated s per s)")
         print(f"  start-up (same command, one step): {start_up:.2f} s, of which imports "
               f"{imports:.2f} s; stepping {warm - start_up:.2f} s")
-        print(f"  floor of any process that calls one cached numba function: "
-              f"{numba_floor:.2f} s")
+        print(f"  floor of any process that calls one cached numba function (the numba "
+              f"backend's start-up; the C backend does not pay it): {numba_floor:.2f} s")
         if args.cold:
             with tempfile.TemporaryDirectory() as cache:
                 cold = wall(command(1e-4, out), {**env, "NUMBA_CACHE_DIR": cache})
             print(f"  start-up with an empty numba cache (compiles): {cold:.1f} s")
     if args.exudyn_t_end > 0:
-        times = exudyn_ratio(args.exudyn_t_end, args.repeat)
+        times = exudyn_ratio(args.exudyn_t_end, args.repeat, compiled)
         if times is None:
             print("exudyn not installed: no comparison")
         else:
             t_exu, t_tmm = times
-            print(f"{args.exudyn_t_end:g} simulated s: Exudyn {t_exu:.2f} s, DT-TMM (numba, "
-                  f"in process) {t_tmm:.3f} s: {t_exu / t_tmm:.1f}x")
+            shown = ", ".join(f"{b} {t:.3f} s ({t_exu / t:.1f}x)" for b, t in t_tmm.items())
+            print(f"{args.exudyn_t_end:g} simulated s: Exudyn {t_exu:.2f} s; DT-TMM in "
+                  f"process: {shown}")
 
 
 # a module with one cached njit function: a process importing it and calling f is what
