@@ -18,7 +18,8 @@ class NativeBuildExt(build_ext):
     """build_ext with -march=native where the compiler accepts it."""
 
     def build_extensions(self) -> None:
-        flags = ["-O3", "-ffp-contract=fast", "-std=c11"]
+        # -fno-math-errno: sqrt as one instruction (errno is never read here)
+        flags = ["-O3", "-ffp-contract=fast", "-fno-math-errno", "-std=c11"]
         if os.environ.get("ISOLATOR_TMM_PORTABLE") is None and self._accepts("-march=native"):
             flags.append("-march=native")
         for ext in self.extensions:

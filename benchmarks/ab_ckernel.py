@@ -2,9 +2,10 @@
 
     python benchmarks/ab_ckernel.py A.so B.so ...
 
-Each argument is a shared library built from a variant of isolator_tmm/ckernel.c, e.g.
-``gcc -O3 -march=native -ffp-contract=fast -std=c11 -fPIC -shared $(python3-config
---includes) -I isolator_tmm isolator_tmm/ckernel.c -o A.so -lm``. Prints the best of 5
+Each argument is a shared library built from a variant of isolator_tmm/ckernel.c with
+setup.py's flags, e.g. ``gcc -O3 -march=native -ffp-contract=fast -fno-math-errno
+-std=c11 -fPIC -shared $(python3-config --includes) -I isolator_tmm
+isolator_tmm/ckernel.c -o A.so -lm``. Prints the best of 5
 runs of 2000 steps (paper's case) per variant, for the 3-UPU and the hexapod: on a shared
 machine only ratios within one run mean anything.
 """
