@@ -8,8 +8,8 @@ the largest change of each output group after 20 ms as a fraction of its peak-to
 A change of 1 ulp in an input is below anything physical; what it moves is what round-off
 moves, so this is the floor below which no two implementations can be expected to agree
 (and the reason a claim such as "the same results to 1e-9" can be checked at all).
-Variants: the numpy and the compiled (numba) backend, each with the plain transfer (the
-product of the branch matrices) and the Riccati sweep.
+Variants: the numpy, numba and C backends, each with the plain transfer (the product of
+the branch matrices) and the Riccati sweep (not on C, which has the plain one only).
 """
 
 from __future__ import annotations
@@ -51,8 +51,10 @@ def main() -> None:
           "amplitude, fraction of peak-to-peak")
     print(f"{'backend':8s} {'transfer':9s} " + " ".join(f"{g:>10s}" for g in GROUPS)
           + f" {'worst':>10s}  worst output        wall s")
-    for backend in ("numpy", "numba"):
+    for backend in ("numpy", "numba", "c"):
         for transfer in ("plain", "riccati"):
+            if backend == "c" and transfer != "plain":
+                continue
             start = time.perf_counter()
             names, a = _run(model, backend, transfer, 0.01)
             _, b = _run(model, backend, transfer, bumped)
