@@ -1,4 +1,5 @@
-"""Build of the C kernel (isolator_tmm/ckernel.c); everything else is in pyproject.toml.
+"""Build of the C kernel (isolator_tmm/ckernel.c, with the FMU's communication step
+isolator_tmm/fmu_cstep.c); everything else is in pyproject.toml.
 
 The extension is optional: without a working C compiler the install goes on and the
 package runs on numba or numpy (simulation.default_backend). It is compiled for the
@@ -40,7 +41,8 @@ class NativeBuildExt(build_ext):
 
 
 setup(
-    ext_modules=[Extension("isolator_tmm._ckernel", ["isolator_tmm/ckernel.c"],
+    ext_modules=[Extension("isolator_tmm._ckernel",
+                           ["isolator_tmm/ckernel.c", "isolator_tmm/fmu_cstep.c"],
                            depends=["isolator_tmm/ckernel.h"], libraries=["m"],
                            optional=True)],
     cmdclass={"build_ext": NativeBuildExt},

@@ -1,15 +1,14 @@
 """Cost of the FMU against the library, both driven at 1 ms communication steps.
 
 The paper's eq. 22 base motion, dt = 1e-4 s (ten internal steps per communication step),
-on each solver backend side by side:
+on each solver backend that runs here (c, numba, numpy), library and FMU on the same one:
 
-* library: ``Simulation.advance(poses, forces)`` once per communication step with the
-  poses at the ends of its internal steps (one compiled call per step on numba), the
-  outputs read after each (``current_outputs`` and the platform's rates), as a master of
-  the library would;
+* library: ``Simulation(..., backend=b).advance(poses, forces)`` once per communication
+  step with the poses at the ends of its internal steps (one compiled call per step on c
+  and numba), the outputs read after each (``current_outputs`` and the platform's rates),
+  as a master of the library would;
 * FMU: fmpy's FMI 2.0 wrapper (``FMU2Slave``) per communication step: ``setReal`` of the
-  six base inputs, ``doStep``, ``getReal`` of every output; parameter ``backend`` "auto"
-  (numba here) or "numpy".
+  six base inputs, ``doStep``, ``getReal`` of every output; parameter ``backend`` = b.
 
 Both are measured the same way: each communication step is timed on its own, over
 ``--repeat`` runs after a warm-up, and the minimum and the median over all those steps are
@@ -29,9 +28,10 @@ processes also keep one's caches and garbage out of the other's timings.
 The FMU's time is then taken apart, per step, with timers on the slave's methods (in a
 third run, the minimum of each part): fmpy and the FMI layer (ctypes, pythonfmu's C++
 building the argument lists and calling Python), the slave's Python (do_step less the
-solver, get_real, set_real) and the solver (``Simulation.advance``/``step``, or on numba
-the slave's one compiled call per communication step, ``fmu_step.comm_step``, which
-includes the input curves' update and the outputs' packing). The floor
+solver, get_real, set_real) and the solver (``Simulation.advance``/``step``, or the
+slave's one compiled call per communication step, ``fmu_cstep.CommStep`` on c and
+``fmu_step.comm_step`` on numba, which includes the input curves' update and the
+outputs' packing). The floor
 is a pythonfmu FMU with the same variables whose doStep does nothing: what fmpy and the
 pythonfmu bridge cost per communication step whatever the slave does.
 
@@ -39,12 +39,14 @@ Usage::
 
     python benchmarks/bench_fmu.py [--steps 1000] [--numpy-steps 20] [--repeat 3]
                                    [--rounds 2] [--model 3upu|hexapod]
+                                   [--backends c,numba,numpy]
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import importlib
 import json
 import os
 import shutil
@@ -65,12 +67,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from isolator_tmm.description import preset_model  # noqa: E402
 from isolator_tmm.excitation import paper_base_motion  # noqa: E402
 from isolator_tmm.fmu_build import build_fmu  # noqa: E402
-from isolator_tmm.simulation import Simulation, default_backend  # noqa: E402
+from isolator_tmm.simulation import BACKENDS, Simulation  # noqa: E402
 
 STEP = 1e-3  # communication step, s
 POSE = ("x", "y", "z", "rx", "ry", "rz")
 BASE = tuple(f"base_{c}" for c in POSE)
-FMU_BACKEND = {"numba": "auto", "numpy": "numpy"}
+#: the module each compiled backend needs (numpy needs none)
+BACKEND_MODULE = {"c": "isolator_tmm.ckernel", "numba": "isolator_tmm.kernel"}
+
+
+def available_backends() -> list[str]:
+    """The library's backends that run here, fastest first (simulation.BACKENDS)."""
+    found = []
+    for backend in BACKENDS:
+        try:
+            if backend in BACKEND_MODULE:
+                importlib.import_module(BACKEND_MODULE[backend])
+        except ImportError:
+            continue
+        found.append(backend)
+    return found
 
 
 def poses_of(n_comm: int, dt: float) -> np.ndarray:
@@ -165,9 +181,9 @@ def fmu_loop(unzipdir: str, backend: str | None, poses: np.ndarray,
         saved = {n: sim_class.__dict__[n] for n in ("advance", "step")}
         for n, f in saved.items():
             setattr(sim_class, n, timers.wrap("solver", f))
-        # the fused communication step (the slave's FusedStep on numba): its compiled
-        # call (``call``, set at its first step) is the solver; a new FusedStep gets the
-        # timer at the step after it appears
+        # the fused communication step (the slave's FusedStep on c and numba): its
+        # compiled call (``call``, set at its first step on numba, at its creation on c)
+        # is the solver; a new FusedStep gets the timer at the step after it appears
         timed_fused: list[Any] = [None]
     ends = poses[:, -1, :].tolist()
     clock = time.perf_counter
@@ -279,11 +295,11 @@ def worker(args: argparse.Namespace) -> dict[str, Any]:
     model = preset_model(args.model)
     poses = poses_of(args.steps, model.solver.dt)
     if args.worker == "library":
-        library(model, args.backend, poses[:2])  # numba loads (or compiles) the kernel
+        library(model, args.backend, poses[:2])  # the kernel loads (numba: or compiles)
         runs = [library(model, args.backend, poses) for _ in range(args.repeat)]
         return {"seconds": [x for run in runs for x in run]}
     if args.worker == "fmu":
-        backend = FMU_BACKEND[args.backend]
+        backend = args.backend
         fmu_loop(args.unzipdir, backend, poses[:2])  # the FMU imports its package
         runs = [fmu_loop(args.unzipdir, backend, poses)[0] for _ in range(args.repeat)]
         parts = [p for _ in range(args.repeat)
@@ -307,7 +323,7 @@ def run_worker(kind: str, args: argparse.Namespace, **extra: Any) -> dict[str, A
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=1000,
-                        help="communication steps on numba (default 1000 = 1 s)")
+                        help="communication steps on c and numba (default 1000 = 1 s)")
     parser.add_argument("--numpy-steps", type=int, default=20,
                         help="communication steps on numpy (about 50 ms each)")
     parser.add_argument("--repeat", type=int, default=3,
@@ -315,6 +331,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rounds", type=int, default=2,
                         help="processes of each, alternately; the best kept")
     parser.add_argument("--model", choices=("3upu", "hexapod"), default="3upu")
+    parser.add_argument("--backends", default=None,
+                        help="comma-separated backends to compare (default: all that run "
+                             "here, of c, numba, numpy)")
     # internal: one measurement in this process (see run_worker)
     parser.add_argument("--worker", choices=("library", "fmu", "floor"), help=argparse.SUPPRESS)
     parser.add_argument("--backend", help=argparse.SUPPRESS)
@@ -333,7 +352,13 @@ def main(argv: list[str] | None = None) -> int:
 
     model = preset_model(args.model)
     dt = model.solver.dt
-    backends = ["numba", "numpy"] if default_backend() == "numba" else ["numpy"]
+    backends = available_backends()
+    if args.backends:
+        wanted = [b.strip() for b in args.backends.split(",") if b.strip()]
+        missing = sorted(set(wanted) - set(backends))
+        if missing:
+            parser.error(f"--backends: {', '.join(missing)} does not run here")
+        backends = [b for b in backends if b in wanted]
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         fmu_file = build_fmu(tmp, model=model)
@@ -346,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{args.rounds} processes each, library and FMU in separate processes")
         rows = []
         for backend in backends:
-            n = args.steps if backend == "numba" else args.numpy_steps
+            n = args.numpy_steps if backend == "numpy" else args.steps
             lib: dict[str, Any] = {}
             fmu: dict[str, Any] = {}
             for _ in range(args.rounds):

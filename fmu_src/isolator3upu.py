@@ -23,18 +23,26 @@ Two properties of the pythonfmu 0.7 runtime shape the code below:
   ``__file__`` names the first extraction of the FMU, which the host may have deleted since
   (fmpy does after every run). Files are read from the instance's ``resources`` folder.
 
-The solver runs its compiled numba kernel where the host's Python has numba, else its numpy
-backend (parameter ``backend``). The kernel's module is bundled too but imported only if
-numba imports. numba caches the compiled code on disk next to the module's source and checks
-it against the source file's modification time; the FMU's resources folder is a new
-temporary folder at every extraction (fmpy, libcosim), so a cache there would never be found
-again and every process would compile anew (about 25 s). The kernel is therefore imported
-from a copy in a per-user folder named after this module, whose name carries the digest of
-the bundled sources (:func:`_stable_copy`); the copy is written once and never touched
-again, so that its cache stays valid across processes: each FMU build compiles once per user.
-The optional module ``fmu_step`` (one communication step as one compiled call, see
-:class:`FusedStep`) is imported the same way, after the kernel; without it the steps take
-the Python path (the same numbers, about 10 us more a step).
+The solver runs the C kernel (``ckernel``, compiled when isolator_tmm was installed) where
+the FMU carries its extension and the host can load it, else its compiled numba kernel
+where the host's Python has numba, else its numpy backend (parameter ``backend``). The
+builder bundles the extension file (``_ckernel*.so``/``.pyd``, built for the build
+machine's Python and CPU) with the package, and a note of the CPU's instruction sets
+(NATIVE_FILE): a host whose Python tag, system or CPU does not match runs numba instead
+(:func:`_native_problem`). The C kernel needs no compilation and no cache; a fixed-size
+communication step is one C call (``fmu_cstep``, see :class:`FusedStep`).
+
+The numba kernel's module is bundled too but imported only if numba imports. numba caches
+the compiled code on disk next to the module's source and checks it against the source
+file's modification time; the FMU's resources folder is a new temporary folder at every
+extraction (fmpy, libcosim), so a cache there would never be found again and every process
+would compile anew (about 25 s). The kernel is therefore imported from a copy in a per-user
+folder named after this module, whose name carries the digest of the bundled sources
+(:func:`_stable_copy`); the copy is written once and never touched again, so that its cache
+stays valid across processes: each FMU build compiles once per user. The optional module
+``fmu_step`` (one communication step as one compiled call, see :class:`FusedStep`) is
+imported the same way, after the kernel; without it (or ``fmu_cstep`` on the C kernel)
+the steps take the Python path (the same numbers to rounding, about 10-20 us more a step).
 """
 
 from __future__ import annotations
@@ -42,11 +50,13 @@ from __future__ import annotations
 import copy
 import dataclasses
 import importlib
+import importlib.machinery
 import importlib.util
 import json
 import math
 import operator
 import os
+import platform
 import re
 import sys
 import tempfile
@@ -74,12 +84,21 @@ Array = NDArray[np.float64]
 
 #: isolator_tmm modules this slave imports; the builder bundles them and what they import.
 PACKAGE_MODULES = ("simulation", "model", "excitation", "layout", "outputs")
-#: bundled modules that may import numba (the builder allows it there only); imported only
-#: where numba imports, the package's simulation module loads them by name (no import
-#: statement), so a host without numba runs the numpy backend
-OPTIONAL_MODULES = ("kernel", "fmu_step")
-#: values of the parameter ``backend``: "auto" is numba where it imports, else numpy
-BACKENDS = ("auto", "numba", "numpy")
+#: bundled modules that may import numba (the builder allows it there only) or need the C
+#: kernel's extension; imported only where that imports (NUMBA_MODULES after numba,
+#: C_MODULES where the extension loads), the package's simulation module loads the kernels
+#: by name (no import statement), so a host without either runs the numpy backend
+OPTIONAL_MODULES = ("kernel", "fmu_step", "ckernel", "fmu_cstep")
+NUMBA_MODULES = ("kernel", "fmu_step")
+C_MODULES = ("ckernel", "fmu_cstep")
+#: values of the parameter ``backend``: "auto" is c where the FMU's C kernel loads, else
+#: numba where it imports, else numpy
+BACKENDS = ("auto", "c", "numba", "numpy")
+#: the solver backends that run compiled steps (Simulation.advance, FusedStep)
+COMPILED = ("c", "numba")
+#: file in the FMU's resources folder that describes the bundled C extension (written by
+#: the builder): its file name, the build's system, machine and CPU instruction sets
+NATIVE_FILE = "isolator_ckernel.json"
 #: environment variable naming the folder of the kernel copies (see _cache_root); "" or
 #: "off" imports the kernel from the resources folder (numba then compiles once per process)
 CACHE_ENV = "ISOLATOR_TMM_FMU_CACHE"
@@ -112,8 +131,9 @@ def _load_package() -> ModuleType:
         # every module now, lazy ones too: a host may delete the unzipped FMU after the run
         # (fmpy does) while this process keeps the package for the next instance
         for path in sorted(bundled.glob("*.py")):
-            # the optional ones when first asked for (_compiled_kernel), not here: the
-            # builder, and a master that chooses backend numpy, need no numba
+            # the optional ones when first asked for (_c_kernel, _compiled_kernel), not
+            # here: the builder, and a master that chooses backend numpy, need neither the
+            # C extension nor numba
             if path.stem != "__init__" and path.stem not in OPTIONAL_MODULES:
                 importlib.import_module(f"{name}.{path.stem}")
     except BaseException:
@@ -229,6 +249,119 @@ def _compiled_kernel(resources: str | None) -> str | None:
             if problems["fmu_step"] is None:
                 _call_compiled_directly(package.fmu_step, "comm_step")
     return problems["kernel"]
+
+
+def _host_cpu_flags() -> set[str] | None:
+    """The CPU's feature flags as Linux lists them (/proc/cpuinfo), None elsewhere."""
+    try:
+        text = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return None
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() in ("flags", "Features"):
+            return set(value.split())
+    return None
+
+
+def _native_problem(resources: Path) -> str | None:
+    """Why the bundled C extension must not be loaded on this host, or None.
+
+    The builder's NATIVE_FILE names the extension and the system, machine and CPU
+    instruction sets of the machine it was compiled on (setup.py compiles with
+    -march=native): a host that lacks one of them would stop at the first instruction it
+    does not have (SIGILL, the whole host process), which no exception can catch. The
+    Python tag is in the file name (its suffix must be one this interpreter imports).
+    """
+    note = resources / NATIVE_FILE
+    if not note.is_file():
+        return "the FMU carries no C kernel (its extension was not built at the FMU's build)"
+    info = json.loads(note.read_text(encoding="utf-8"))
+    name = str(info.get("file", ""))
+    suffixes = importlib.machinery.EXTENSION_SUFFIXES
+    if not any(name == f"_ckernel{suffix}" for suffix in suffixes):
+        return (f"the FMU's C kernel {name} is for another Python or system (this one "
+                f"loads _ckernel{suffixes[0]})")
+    if not (resources / "isolator_tmm" / name).is_file():
+        return f"the FMU's C kernel {name} is missing from its resources"
+    here = (platform.system(), platform.machine())
+    built = (info.get("system"), info.get("machine"))
+    if here != tuple(built):
+        return f"the FMU's C kernel was built on {'/'.join(map(str, built))}, not {'/'.join(here)}"
+    needed = set(info.get("cpu_flags", ()))
+    flags = _host_cpu_flags() if needed else None
+    if needed and flags is None:
+        return "the FMU's C kernel needs CPU features that cannot be checked on this host"
+    missing = sorted(needed - (flags or set()))
+    if missing:
+        return (f"the FMU's C kernel was compiled for a CPU with {', '.join(missing)}, which "
+                f"this one lacks")
+    return None
+
+
+def _import_from(package: ModuleType, source: Path) -> ModuleType:
+    """Import source as the submodule of package named after its stem; bound on package."""
+    name = f"{package.__name__}.{source.stem}"
+    spec = importlib.util.spec_from_file_location(name, source)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot load {source}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        sys.modules.pop(name, None)
+        raise
+    setattr(package, source.stem, module)  # as an import statement binds a submodule
+    return module
+
+
+def _c_kernel(resources: str | None) -> str | None:
+    """Import the C kernel (and fmu_cstep) once per process; None when it is there, else
+    why not. resources as for :func:`_compiled_kernel`, and the outcome kept alike.
+
+    ckernel finds its extension with importlib.util.find_spec, which searches the
+    package's ``__path__``: the first instance's extraction, which the host may have
+    deleted; this instance's folder goes first for the import. ctypes keeps the loaded
+    library mapped after its file is deleted. fmu_cstep is optional: without it (an
+    extension built before fmu_cstep.c) the steps take the Python path.
+    """
+    package = _TMM
+    if package.__name__ == "isolator_tmm":  # a source checkout (tests): its own extension
+        try:
+            importlib.import_module("isolator_tmm.ckernel")
+        except Exception as exc:
+            return f"the C kernel does not import ({type(exc).__name__}: {exc})"
+        try:
+            importlib.import_module("isolator_tmm.fmu_cstep")
+        except Exception:
+            pass
+        return None
+    problems: dict[str, str | None] = package.__dict__.setdefault("_fmu_optional", {})
+    if "ckernel" not in problems:
+        folder = Path(resources) if resources else Path(__file__).resolve().parent
+        problem = None
+        try:
+            problem = _native_problem(folder)
+        except Exception as exc:  # an unreadable note: no C kernel
+            problem = f"unreadable {NATIVE_FILE} ({type(exc).__name__}: {exc})"
+        if problem is None:
+            search = package.__path__
+            before = list(search)
+            search[:0] = [str(folder / "isolator_tmm")]
+            try:
+                for stem in C_MODULES:
+                    try:
+                        _import_from(package, folder / "isolator_tmm" / f"{stem}.py")
+                        problems[stem] = None
+                    except Exception as exc:  # OSError of ctypes too
+                        problems[stem] = f"{stem} does not import ({type(exc).__name__}: {exc})"
+                        break
+            finally:
+                search[:] = before
+            problem = problems["ckernel"]
+        problems["ckernel"] = problem
+    return problems["ckernel"]
 
 
 def _type_key(value: Any) -> Any:
@@ -465,9 +598,10 @@ def _variables(model: Any) -> tuple[Variable, ...]:
                              f"cubic curve's history before the start)", 0.0))
     # last, so that the value references of the variables before it stay as they were
     rows.append(Variable("backend", "string", "parameter", "",
-                         "solver backend: auto = the compiled numba kernel where numba "
-                         "imports in the host's Python, else numpy; numba = the kernel or "
-                         "fail; numpy = the reference path, about 250 times slower, no "
+                         "solver backend: auto = the C kernel where the FMU carries one "
+                         "this host can run, else the numba kernel where numba imports in "
+                         "the host's Python, else numpy; c, numba = that kernel or fail; "
+                         "numpy = the reference path, about 250 times slower, no "
                          "compilation", "auto", choices=BACKENDS))
     return tuple(rows)
 
@@ -730,11 +864,12 @@ class Snapshot:
 
 
 class FusedStep:
-    """The numba backend's communication step as one compiled call (fmu_step.comm_step).
+    """A compiled backend's communication step as one call: fmu_step.comm_step on numba,
+    fmu_cstep.CommStep (tmm_comm_step of fmu_cstep.c) on c.
 
-    Set up after a step of the Python path, for the next steps of the same size h: their
-    curve segments have the same spans (to the 1e-12 of InputCurve.advance), so the
-    segment matrices and the values' coefficients stay those of that step. Until
+    Set up at a step of size h whose curve segments have the spans of the last one (to
+    the 1e-12 of InputCurve.advance; Isolator3UPU._fuse), for it and the next steps of h:
+    the segment matrices and the values' coefficients stay those of the last segment. Until
     :meth:`sync`, the run's curves and the solver's ``last``, ``current_outputs``, ``time``
     and ``step_count`` lag behind: the state is in the arrays here, the kernel's work
     arrays and the solver's state arrays (advanced in place). Every other use of the run
@@ -753,8 +888,9 @@ class FusedStep:
                              np.array(st.hinge, dtype=float, order="C"),
                              np.array(st.platform, dtype=float, order="C"))
         c = sim.coefficients
+        self.dt = float(c.dt)
         self.args_head = (kernel.model, kernel.ws, sim.state.body, sim.state.hinge,
-                          sim.state.platform, float(c.dt), float(c.beta), float(c.gamma),
+                          sim.state.platform, self.dt, float(c.beta), float(c.gamma),
                           int(sim.iterations))
         self.n_base = len(run.base.p_b)
         self.limit = 10.0 * (abs(sim.data.platform_com0[2]) + 1.0)
@@ -770,8 +906,18 @@ class FusedStep:
         self.full = full
         self.count = 0  # compiled steps since the last sync
         self.out = np.zeros(len(run.outputs))
-        #: comm_step's compiled entry point for the arguments here, once found
+        #: the C kernel's step (it takes the received values only), or numba's
+        self.c = sim.backend == "c"
+        #: on c the fmu_cstep.CommStep of the arrays here; on numba comm_step's compiled
+        #: entry point for the arguments here, once found
         self.call: Callable[..., tuple[int, int]] | None = None
+        if self.c:
+            base, forces = self.curves
+            base_coef, force_coef = self.coefs
+            self.call = module.CommStep(kernel, sim.state.body, sim.state.hinge,
+                                        sim.state.platform, self.dt, float(c.beta),
+                                        float(c.gamma), int(sim.iterations), base, base_coef,
+                                        forces, force_coef, self.limit, self.out)
 
     def _first_call(self, *args: Any) -> tuple[int, int]:
         """comm_step through numba's dispatcher (which loads or compiles it), then find
@@ -802,8 +948,8 @@ class FusedStep:
     @classmethod
     def of(cls, run: Run, h: float, full: int, powers: Array, names_ok: bool
            ) -> FusedStep | None:
-        """The fused step after a Python step of h into run, or None where it cannot be."""
-        module = getattr(_TMM, "fmu_step", None)
+        """The fused step for steps of h from where run is, or None where it cannot be."""
+        module = getattr(_TMM, "fmu_cstep" if run.sim.backend == "c" else "fmu_step", None)
         base, forces = run.base, run.forces
         if (module is None or not names_ok or full == 0 or run.sim._kernel is None
                 or base.t_prev is None or forces.t_prev is None
@@ -824,14 +970,18 @@ class FusedStep:
 
         Raises SimulationError as Simulation.advance does (after a sync).
         """
-        base, forces = self.curves
-        base_coef, force_coef = self.coefs
         call = self.call
-        if call is None:
-            status, done = self._first_call(received, base, base_coef, forces, force_coef)
+        if self.c:
+            status, done = call(received)  # type: ignore[misc]  # set in __init__ on c
         else:
-            status, done = call(*self.args_head, received, self.n_base, base, base_coef,
-                                forces, force_coef, self.limit, self.out)
+            base, forces = self.curves
+            base_coef, force_coef = self.coefs
+            if call is None:
+                status, done = self._first_call(received, base, base_coef, forces,
+                                                force_coef)
+            else:
+                status, done = call(*self.args_head, received, self.n_base, base,
+                                    base_coef, forces, force_coef, self.limit, self.out)
         t = self.t_a = self.t_b
         self.t_b = t_end
         self.count += done
@@ -839,7 +989,7 @@ class FusedStep:
             self.sync()
             sim = self.run.sim
             # the times Simulation.advance reaches from t (its step_times)
-            times = np.cumsum(np.concatenate([[t], np.full(self.full, self.args_head[5])]))
+            times = np.cumsum(np.concatenate([[t], np.full(self.full, self.dt)]))
             sim.time = float(times[done])
             if status == sim._kernel.NON_FINITE:
                 raise SimulationError(f"non-finite state at t = {times[done + 1]:.6g} s: the "
@@ -868,6 +1018,16 @@ class FusedStep:
             sim.step_count += self.count
             sim.time = self.t_b
             self.count = 0
+
+
+def _copy_c_kernel(kernel: Any) -> Any:
+    """A new ckernel.Kernel of the same layout with a copy of kernel's work arrays (the
+    linearisation point, the last pass, the steps since the last equilibration): it steps
+    on as kernel would, to the bit."""
+    twin = type(kernel)(kernel.data)
+    for name, values in vars(kernel.ws).items():
+        np.copyto(getattr(twin.ws, name), values)
+    return twin
 
 
 def _finite(values: Sequence[float]) -> bool:
@@ -1147,18 +1307,42 @@ class Isolator3UPU(Fmi2Slave):
 
     def _simulation(self, backend: str, model: Any, base: InputCurve, forces: InputCurve
                     ) -> Any:
-        """The solver on the chosen backend; "auto" falls back to numpy with a warning."""
+        """The solver on the chosen backend; "auto" takes c, else numba, else numpy (with
+        a warning); "c" and "numba" insist."""
         motion, actuator = CurveBaseMotion(base), CurveForces(forces)
         if backend == "numpy":
             self.log("solver backend numpy (parameter backend)")
             return Simulation(model, motion, actuator, backend="numpy")
+        reasons = []
+        if backend in ("auto", "c"):
+            problem = _c_kernel(self._resources)
+            if problem is None:
+                try:
+                    sim = Simulation(model, motion, actuator, backend="c")
+                    library = getattr(getattr(_TMM, "ckernel", None), "_LIB", None)
+                    fused = "" if getattr(_TMM, "fmu_cstep", None) else (
+                        f"; no one-call communication step: "
+                        f"{_TMM.__dict__.get('_fmu_optional', {}).get('fmu_cstep')}")
+                    self.log(f"solver backend c (C kernel {getattr(library, '_name', '?')})"
+                             f"{fused}")
+                    return sim
+                except SimulationError:
+                    raise  # the model's own failure: another backend would fail alike
+                except Exception as exc:  # a model the C kernel does not take
+                    if backend == "c":
+                        raise
+                    problem = f"the C kernel does not run it ({type(exc).__name__}: {exc})"
+            if backend == "c":
+                raise ValueError(f"parameter backend = 'c', but {problem}")
+            reasons.append(problem)
         problem = _compiled_kernel(self._resources)
         if problem is None:
             try:
                 # the first instance of a process loads or compiles the kernel here
                 sim = Simulation(model, motion, actuator, backend="numba")
                 where = getattr(getattr(_TMM, "kernel", None), "__file__", "?")
-                self.log(f"solver backend numba (compiled kernel {where})")
+                because = f"; not c: {reasons[0]}" if reasons else ""
+                self.log(f"solver backend numba (compiled kernel {where}){because}")
                 return sim
             except SimulationError:
                 raise  # the model's own failure: numpy would fail alike
@@ -1170,8 +1354,9 @@ class Isolator3UPU(Fmi2Slave):
                     _TMM.__dict__.setdefault("_fmu_optional", {})["kernel"] = problem
         if backend == "numba":
             raise ValueError(f"parameter backend = 'numba', but {problem}")
-        self.log(f"solver backend numpy (about 250 times slower than numba): {problem}",
-                 Fmi2Status.warning)
+        reasons.append(problem)
+        self.log(f"solver backend numpy (about 250 times slower than numba): "
+                 f"{'; '.join(reasons)}", Fmi2Status.warning)
         return Simulation(model, motion, actuator, backend="numpy")
 
     def _input_vector(self, names: Sequence[str]) -> Array:
@@ -1241,23 +1426,26 @@ class Isolator3UPU(Fmi2Slave):
             return False
         t_end = t + h
         fused = self._fused
-        if fused is not None:
-            if fused.run is run and h == fused.h and fused.fits(t_end):
-                outputs = fused.step(received, t_end)
-                if not _finite(outputs):
-                    fused.sync()
-                    return self._diverged(t, t_end, outputs)
-                run.time = t_end
-                run.outputs = self._outputs = outputs
-                return True
+        if fused is not None and not (fused.run is run and h == fused.h
+                                      and fused.fits(t_end)):
             if fused.run is run:
                 fused.sync()
-            self._fused = None
+            fused = self._fused = None
+        if fused is None:
+            fused = self._fused = self._fuse(run, t_end, h)
+        if fused is not None:
+            outputs = fused.step(received, t_end)
+            if not _finite(outputs):
+                fused.sync()
+                return self._diverged(t, t_end, outputs)
+            run.time = t_end
+            run.outputs = self._outputs = outputs
+            return True
         n_base = self._n_base
         sim = run.sim
         # the master's clock is the reference; the solver accumulates its own steps
         sim.time = t
-        if sim.backend == "numba":
+        if sim.backend in COMPILED:
             # no np.errstate here (1 us): the compiled steps follow numpy's error model
             # without its warnings, and the few numpy operations around them act on
             # finite inputs
@@ -1283,10 +1471,29 @@ class Isolator3UPU(Fmi2Slave):
             return self._diverged(t, t_end, outputs)
         run.time = t_end
         run.outputs = self._outputs = outputs
-        if sim.backend == "numba" and full == len(steps):
-            # the next steps of h: one compiled call each
-            self._fused = FusedStep.of(run, h, full, powers, self._solver_names is not None)
         return True
+
+    def _fuse(self, run: Run, t_end: float, h: float) -> FusedStep | None:
+        """The fused step for a step of h to t_end, or None for the Python path.
+
+        Wherever the curves' last segment matrices fit the step (the spans InputCurve.advance
+        would reuse them for) and the step is whole internal steps: so the path of a step,
+        hence its last bits (the fused curve values may differ from numpy's products in
+        the last bit on c), depends on the step sizes only, not on where a restored FMU
+        state or an earlier step of another size left the run.
+        """
+        sim, base = run.sim, run.base
+        if sim.backend not in COMPILED or base.t_prev is None:
+            return None
+        last_span, last_back = base._matrix[:2]
+        span, back = t_end - base.t_b, base.t_b - base.t_a
+        if not (abs(span - last_span) <= 1e-12 * abs(span)
+                and abs(back - last_back) <= 1e-12 * abs(back)):
+            return None
+        steps, full, powers = self._grid(h, sim.coefficients.dt)
+        if full == 0 or full != len(steps):
+            return None
+        return FusedStep.of(run, h, full, powers, self._solver_names is not None)
 
     def _diverged(self, t: float, t_end: float, outputs: list[float]) -> bool:
         bad_out = ", ".join(n for n, v in zip(self._table.outputs, outputs, strict=True)
@@ -1305,7 +1512,14 @@ class Isolator3UPU(Fmi2Slave):
         if run is None:
             return {}
         sim = run.sim
-        return {id(sim.model): sim.model, id(sim.layout): sim.layout, id(sim.data): sim.data}
+        memo: dict[int, Any] = {id(sim.model): sim.model, id(sim.layout): sim.layout,
+                                id(sim.data): sim.data}
+        kernel = sim._kernel
+        if kernel is not None and hasattr(kernel, "_struct"):
+            # the C kernel: a ctypes struct of pointers into its work arrays, which
+            # deepcopy refuses (and a copy would point into the original's arrays)
+            memo[id(kernel)] = _copy_c_kernel(kernel)
+        return memo
 
     def _get_fmu_state(self) -> Any:
         try:

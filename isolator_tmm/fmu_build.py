@@ -2,11 +2,13 @@
 
 The slave (``fmu_src/isolator3upu.py``) is a thin shell over :mod:`isolator_tmm`; the FMU
 carries a copy of the package modules the slave imports, so that a host needs only a Python
-with numpy and scipy (see README "Using the FMU"). The compiled kernel is bundled as an
-optional module: the slave imports it only where numba imports, and runs the numpy backend
-otherwise. pythonfmu writes a modelDescription without units and with an incomplete
-ModelStructure; :func:`fix_model_description` adds the UnitDefinitions, units, ranges and
-InitialUnknowns.
+with numpy and scipy (see README "Using the FMU"). The compiled kernels are bundled as
+optional modules: the C kernel with its extension file (``_ckernel*.so``, where it is
+built; :func:`extension_file`) and a note of the machine it was compiled for
+(:func:`native_note`), which the slave loads where the host matches; the numba kernel,
+which the slave imports only where numba imports; the numpy backend runs otherwise.
+pythonfmu writes a modelDescription without units and with an incomplete ModelStructure;
+:func:`fix_model_description` adds the UnitDefinitions, units, ranges and InitialUnknowns.
 
 pythonfmu is imported only inside :func:`build_fmu`, so the rest of the command line works
 without it.
@@ -17,9 +19,11 @@ from __future__ import annotations
 import argparse
 import ast
 import hashlib
+import importlib.machinery
 import importlib.util
 import json
 import math
+import platform
 import re
 import shutil
 import sys
@@ -42,8 +46,18 @@ PACKAGE = "isolator_tmm"
 #: third-party packages the bundled modules may import; anything else refuses the build
 ALLOWED_IMPORTS = frozenset({"numpy", "scipy", PACKAGE})
 #: what the slave's OPTIONAL_MODULES may import besides: the slave imports those modules
-#: only after numba did, and a host without it runs the numpy backend
+#: only after numba did (the C kernel's only where its extension loads), and a host
+#: without either runs the numpy backend
 OPTIONAL_IMPORTS = frozenset({"numba"})
+#: the C kernel's extension module (ckernel.py loads it through ctypes)
+EXTENSION = "_ckernel"
+#: the slave's NATIVE_FILE: the note on the bundled extension
+NATIVE_FILE = "isolator_ckernel.json"
+#: /proc/cpuinfo flags of instruction sets a compiler may use under -march=native; the
+#: note lists those of the build machine, a host must have them all
+_ISA_FLAG = re.compile(r"(sse\w*|ssse3|avx\w*|fma\w*|f16c|bmi\d|adx|popcnt|abm|lzcnt|movbe|"
+                       r"aes|vaes|pclmulqdq|vpclmulqdq|gfni|sha\w*|amx\w*|"
+                       r"asimd\w*|sve\w*|fp16|fphp|atomics|crc32)")
 
 #: FMI 2.0 BaseUnit exponents of every unit the variables use
 UNITS: dict[str, dict[str, int]] = {
@@ -168,14 +182,46 @@ def bundle_modules(slave: Path | None = None, package_dir: Path | None = None) -
     return ["__init__", *sorted(found - {"__init__"})]
 
 
-def _digest(slave: Path, package_dir: Path, modules: Iterable[str], model_text: str = ""
-            ) -> str:
+def _digest(slave: Path, package_dir: Path, modules: Iterable[str], model_text: str = "",
+            extension: Path | None = None) -> str:
     h = hashlib.sha256(slave.read_bytes())
     h.update(model_text.encode())
     for name in modules:
         h.update(name.encode())
         h.update((package_dir / f"{name}.py").read_bytes())
+    if extension is not None:
+        h.update(extension.name.encode())
+        h.update(extension.read_bytes())
     return h.hexdigest()[:16]
+
+
+def extension_file(package_dir: Path | None = None) -> Path | None:
+    """The C kernel's built extension next to ckernel.py (``_ckernel`` and this Python's
+    extension suffix, the one ckernel.py would load), or None where it is not built."""
+    package_dir = Path(__file__).resolve().parent if package_dir is None else package_dir
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        path = package_dir / f"{EXTENSION}{suffix}"
+        if path.is_file():
+            return path
+    return None
+
+
+def native_note(extension: Path) -> dict[str, Any]:
+    """What the slave checks before it loads the bundled extension (its NATIVE_FILE): the
+    file name (the Python tag is in its suffix), system, machine and the instruction sets
+    of this CPU (setup.py compiles for it, -march=native), as Linux lists them."""
+    flags: list[str] = []
+    try:
+        text = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        text = ""
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() in ("flags", "Features"):
+            flags = sorted(f for f in value.split() if _ISA_FLAG.fullmatch(f))
+            break
+    return {"file": extension.name, "system": platform.system(),
+            "machine": platform.machine(), "cpu_flags": flags}
 
 
 def _load_slave(path: Path, name: str) -> ModuleType:
@@ -303,7 +349,7 @@ def _rewrite_fmu(source: Path, target: Path, variables: Iterable[Any]) -> None:
 
 # ----------------------------------------------------------------------------- the build
 def build_fmu(out_dir: Path, *, model: Any = None, parameters: Mapping[str, Any] | None = None,
-              slave_source: Path | None = None) -> Path:
+              slave_source: Path | None = None, c_kernel: bool = True) -> Path:
     """Build the FMU of model in out_dir (created if missing) and return its path.
 
     The file is ``Isolator3UPU.fmu`` for the 3-UPU, ``IsolatorHexapod.fmu`` for the
@@ -319,6 +365,9 @@ def build_fmu(out_dir: Path, *, model: Any = None, parameters: Mapping[str, Any]
     parameters : start values of FMU parameters baked into this FMU, by variable name
         (e.g. ``{"k_axial": 72500.0}``, N/m); default the MODEL.md values.
     slave_source : the slave script; default ``fmu_src/isolator3upu.py`` of the checkout.
+    c_kernel : bundle the C kernel's extension where it is built (:func:`extension_file`);
+        False, or no extension, gives an FMU that runs numba or numpy (a host whose CPU
+        lacks the build machine's instruction sets runs those anyway).
 
     Raises
     ------
@@ -341,10 +390,12 @@ def build_fmu(out_dir: Path, *, model: Any = None, parameters: Mapping[str, Any]
     model_text = model_to_toml(model)
     package_dir = Path(__file__).resolve().parent
     modules = bundle_modules(slave, package_dir)
+    extension = extension_file(package_dir) if c_kernel and "ckernel" in modules else None
     identifier = _identifier_of(slave, model)
     # a digest in the module name keeps two different FMU files in one process apart:
     # the runtime imports the slave by module name, and a name already imported wins
-    stem = f"{identifier.lower()}_{_digest(slave, package_dir, modules, model_text)}"
+    digest = _digest(slave, package_dir, modules, model_text, extension)
+    stem = f"{identifier.lower()}_{digest}"
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path_before = list(sys.path)
@@ -362,6 +413,12 @@ def build_fmu(out_dir: Path, *, model: Any = None, parameters: Mapping[str, Any]
             script = staging / f"{stem}.py"
             shutil.copy2(slave, script)
             project_files = [bundle]
+            if extension is not None:
+                shutil.copy2(extension, bundle / extension.name)
+                note = staging / NATIVE_FILE
+                note.write_text(json.dumps(native_note(extension), indent=1),
+                                encoding="utf-8")
+                project_files.append(note)
             (staging / MODEL_FILE).write_text(model_text, encoding="utf-8")
             project_files.append(staging / MODEL_FILE)
             slave_module = _load_slave(script, stem)

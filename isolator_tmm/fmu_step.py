@@ -14,7 +14,8 @@ powers of s at the ends of the k internal steps with the segment matrix (the val
 are those rows times the segment rows), row k the segment matrix's end slope row.
 
 Imported only where numba imports (an optional module of the FMU, as the kernel is); the
-slave falls back to its Python path otherwise.
+slave falls back to its Python path otherwise. ``fmu_cstep.c`` (with :mod:`fmu_cstep`) is
+the same step for the C kernel.
 """
 
 from __future__ import annotations

@@ -16,13 +16,15 @@ cubic curve misses, see test_simulate_fmu_matches_library_on_paper_motion.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib.util
-import inspect
+import json
 import math
 import os
 import subprocess
 import sys
 import textwrap
+import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -46,20 +48,20 @@ from fmpy.validation import validate_fmu  # noqa: E402
 from isolator_tmm.excitation import BaseMotion, paper_base_motion  # noqa: E402
 from isolator_tmm.fmu_build import (  # noqa: E402
     FMU_FILE,
+    NATIVE_FILE,
     UNITS,
     FmuBuildError,
     add_build_fmu_command,
     build_fmu,
     bundle_modules,
     default_slave_source,
+    extension_file,
     run_build_fmu,
 )
 from isolator_tmm.layout import output_names  # noqa: E402
 from isolator_tmm.model import IsolatorModel  # noqa: E402
 from isolator_tmm.simulation import Simulation  # noqa: E402
 
-# the FMU runs the numpy backend; the library is compared on the same one where it has more
-BACKEND = {"backend": "numpy"} if "backend" in inspect.signature(Simulation).parameters else {}
 MODEL_OUTPUTS = output_names(3)
 POSE = ("x", "y", "z", "rx", "ry", "rz")
 BASE = tuple(f"base_{c}" for c in POSE)
@@ -70,6 +72,9 @@ ALL_OUTPUTS = (*MODEL_OUTPUTS, *RATES, *ACCELERATIONS)
 FMI_DISCARD = 2
 ROUNDING = 1e-4
 MOTION = paper_base_motion()
+#: the C kernel is built here, so the FMU bundles it and runs it by default
+HAS_C = extension_file() is not None
+needs_c = pytest.mark.skipif(not HAS_C, reason="the C kernel's extension is not built")
 
 
 def _slave_module() -> Any:
@@ -118,6 +123,7 @@ class Instance:
                              instanceName=name)
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         self.time = 0.0
+        self.name = name
 
     def _log(self, env: Any, instance: bytes, status: int, category: bytes,
              message: bytes) -> None:
@@ -126,7 +132,8 @@ class Instance:
     def set(self, **values: Any) -> None:
         for name, value in values.items():
             setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger,
-                      "Boolean": self.fmu.setBoolean}[self.types[name]]
+                      "Boolean": self.fmu.setBoolean, "String": self.fmu.setString
+                      }[self.types[name]]
             setter([self.refs[name]], [value])
 
     def init(self, t0: float = 0.0, **values: Any) -> None:
@@ -158,6 +165,16 @@ class Instance:
 
     def errors(self) -> list[str]:
         return [m for status, m in self.messages if status >= 3]
+
+    def backend_log(self) -> str:
+        """The slave's message on the solver backend it chose at initialisation."""
+        return next(m for _, m in self.messages if m.startswith("solver backend"))
+
+    def slave(self) -> Any:
+        """The slave object behind this instance (found among the live objects)."""
+        gc.collect()
+        return next(o for o in gc.get_objects() if type(o).__name__ == "Isolator3UPU"
+                    and getattr(o, "instance_name", None) == self.name)
 
     def free(self) -> None:
         self.fmu.terminate()
@@ -219,12 +236,14 @@ class ReferenceCurve(BaseMotion):
 
 def _library(base: BaseMotion, n_comm: int, steps: Sequence[float | None], *,
              actuator: Callable[[float], np.ndarray] | None = None,
-             dt: float = 1e-4, **motor: float) -> dict[str, np.ndarray]:
-    """The library run, sampled after each communication step of the given internal steps."""
+             dt: float = 1e-4, backend: str = "numpy", **motor: float
+             ) -> dict[str, np.ndarray]:
+    """The library run, sampled after each communication step of the given internal steps
+    (on the reference backend numpy unless told: the FMU's default c is checked against it)."""
     model = IsolatorModel().with_solver(dt=dt)
     if motor:
         model = model.with_motor(**motor)
-    sim = Simulation(model, base, actuator, **BACKEND)
+    sim = Simulation(model, base, actuator, backend=backend)
     rows = [_outputs(sim)]
     for _ in range(n_comm):
         for size in steps:
@@ -299,13 +318,14 @@ def test_bundle_holds_only_what_the_slave_imports(fmu_path: Path) -> None:
     modules = bundle_modules()
     assert {"simulation", "model", "excitation", "assembly", "elements"} <= set(modules)
     assert not {"plotting", "cli", "readme", "fmu_build"} & set(modules)
-    import zipfile
-
     with zipfile.ZipFile(fmu_path) as fmu:
         names = set(fmu.namelist())
     bundled = {n.removeprefix("resources/isolator_tmm/").removesuffix(".py")
                for n in names if n.startswith("resources/isolator_tmm/")}
-    assert bundled == set(modules)
+    extension = extension_file()
+    assert {"ckernel", "fmu_cstep", "kernel", "fmu_step"} <= set(modules)
+    assert bundled == set(modules) | ({extension.name} if extension else set())
+    assert (f"resources/{NATIVE_FILE}" in names) == (extension is not None)
     assert not any("validation" in n or "plotting" in n for n in names)
 
 
@@ -578,6 +598,7 @@ def test_reset_reproduces_the_run_and_parameters_take_effect(instance: Instance)
 def test_fmu_state_restores_the_whole_solver_state(instance: Instance) -> None:
     h = 1e-3
     instance.start(dt=2e-4)
+    assert instance.backend_log().startswith("solver backend c" if HAS_C else "solver")
     _run(instance, n=4)
     saved = instance.fmu.getFMUstate()
     t_saved = instance.time
@@ -602,6 +623,211 @@ def test_fmu_state_restores_the_whole_solver_state(instance: Instance) -> None:
     instance.time = t_saved
     np.testing.assert_array_equal(drive(), first)
     instance.fmu.freeFMUstate(saved)
+
+
+# ------------------------------------------------------------------------ solver backends
+def _received(n: int, h: float) -> np.ndarray:
+    """The base values _run's instance receives: u(0) at initialisation, then u(k h) set
+    before the step from k h (the curve lags the motion by one step)."""
+    return np.array([MOTION.pose(0.0)] + [MOTION.pose(k * h) for k in range(n)])
+
+
+def _as_columns(rows: np.ndarray) -> dict[str, np.ndarray]:
+    return {name: rows[:, i] for i, name in enumerate(ALL_OUTPUTS)}
+
+
+@needs_c
+def test_c_backend_matches_the_library_on_c(unzipped: str, description: Any) -> None:
+    """backend c: the C kernel, each fixed-size step one C call (fmu_cstep), equals the
+    library's C backend on the documented curve to ROUNDING."""
+    n, h, dt = 30, 1e-3, 2e-4
+    inst = Instance(unzipped, description, name="c")
+    try:
+        inst.start(dt=dt, backend="c")
+        assert inst.backend_log().startswith("solver backend c (C kernel ")
+        rows = _run(inst, n, h)
+        fused = inst.slave()._fused
+        assert fused is not None and fused.c and type(fused.call).__name__ == "CommStep"
+    finally:
+        inst.free()
+    times = np.arange(n + 1) * h
+    lib = _library(ReferenceCurve(times, _received(n, h), cubic=True), n, [None] * 5,
+                   dt=dt, backend="c")
+    _assert_close(_as_columns(rows), {k: v[1:] for k, v in lib.items()}, ALL_OUTPUTS,
+                  ROUNDING)
+
+
+@needs_c
+def test_c_communication_step_equals_the_python_path() -> None:
+    """fmu_cstep.c's step against the slave's Python path (InputCurve.advance, then
+    Simulation.advance on the C kernel), both curves moving: the curve values at the
+    internal steps and the end slopes agree to 1e-12 (C's products may differ from numpy's
+    in the last bit), the curves' nodes exactly, the outputs to ROUNDING (the last bits of
+    the inputs grow to that, see the module docstring) and exactly before the first C step.
+    """
+    module = _slave_module()
+    n, h = 25, 1e-3
+    runs = {}
+    for fuse in (True, False):
+        slave = module.Isolator3UPU(instance_name=f"fused_{fuse}")
+        if not fuse:
+            slave._fuse = lambda *args: None  # every step on the Python path
+        slave.setup_experiment(0.0)
+        slave._values.update({"backend": "c", "dt": 2e-4,
+                              **dict(zip(BASE, map(float, MOTION.pose(0.0)), strict=True))})
+        slave.exit_initialization_mode()
+        assert slave._error is None, slave._error
+        vrs = {v.name: vr for vr, v in slave.vars.items()}
+        rows = []
+        for k in range(n):
+            forces = [3.0 * math.sin(40.0 * k * h), -1.0, 0.5 * k * h]
+            slave.set_real([vrs[b] for b in (*BASE, *FORCES)],
+                           [*map(float, MOTION.pose(k * h)), *forces])
+            assert slave.do_step(k * h, h), slave._error
+            rows.append(list(slave.get_real(slave._output_vrs)))
+        runs[fuse] = (slave, np.array(rows))
+    (fused_slave, fused), (python_slave, python) = runs[True], runs[False]
+    step = fused_slave._fused
+    assert step is not None and step.c and python_slave._fused is None
+    np.testing.assert_array_equal(fused[0], python[0])   # both the Python path
+    _assert_close(_as_columns(fused), _as_columns(python), ALL_OUTPUTS, ROUNDING)
+    step.sync()
+    k = step.full
+    for curve, twin, coef, values in (
+            (fused_slave._run.base, python_slave._run.base, step.coefs[0], step.call.poses),
+            (fused_slave._run.forces, python_slave._run.forces, step.coefs[1],
+             step.call.force_values)):
+        for name in ("t_a", "t_b", "p_a", "p_b"):   # the received values, kept
+            np.testing.assert_array_equal(getattr(curve, name), getattr(twin, name))
+        for name in ("m_a", "m_b"):   # products of them, as the values
+            slope = getattr(twin, name)
+            np.testing.assert_allclose(getattr(curve, name), slope, rtol=1e-12,
+                                       atol=1e-12 * float(np.max(np.abs(slope))))
+        # the last step's values in C, and as InputCurve.advance computes them
+        expected = coef[:k].dot(curve._rows)
+        scale = max(float(np.max(np.abs(expected))), 1e-300)
+        assert np.max(np.abs(values - expected)) <= 1e-12 * scale
+        assert np.ptp(expected) > 0.0
+
+
+def test_numba_backend_still_runs_in_the_fmu(unzipped: str, description: Any) -> None:
+    """backend numba (fused: fmu_step.comm_step) still runs in the FMU that carries the C
+    kernel, and equals the library on the documented curve to ROUNDING."""
+    pytest.importorskip("numba")
+    n, h, dt = 20, 1e-3, 2e-4
+    inst = Instance(unzipped, description, name="numba")
+    try:
+        inst.start(dt=dt, backend="numba")
+        assert inst.backend_log().startswith("solver backend numba (compiled kernel ")
+        rows = _run(inst, n, h)
+        fused = inst.slave()._fused
+        assert fused is not None and not fused.c
+    finally:
+        inst.free()
+    times = np.arange(n + 1) * h
+    lib = _library(ReferenceCurve(times, _received(n, h), cubic=True), n, [None] * 5, dt=dt)
+    _assert_close(_as_columns(rows), {k: v[1:] for k, v in lib.items()}, ALL_OUTPUTS,
+                  ROUNDING)
+
+
+@pytest.fixture(scope="module")
+def no_c_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The FMU built without the C kernel (build_fmu(c_kernel=False)): what a build
+    where the extension is not built gives."""
+    return build_fmu(tmp_path_factory.mktemp("no_c"), c_kernel=False)
+
+
+def test_fmu_without_the_c_kernel_refuses_backend_c(no_c_path: Path, tmp_path: Path
+                                                     ) -> None:
+    with zipfile.ZipFile(no_c_path) as fmu:
+        names = fmu.namelist()
+    assert not any("_ckernel" in n and not n.endswith(".py") for n in names)
+    assert f"resources/{NATIVE_FILE}" not in names
+    assert "resources/isolator_tmm/ckernel.py" in names   # the module, but no extension
+    assert validate_fmu(str(no_c_path)) == []
+    description = read_model_description(str(no_c_path))
+    inst = Instance(extract(str(no_c_path), unzipdir=str(tmp_path / "unzipped")),
+                    description, name="no_c")
+    try:
+        inst.init(dt=2e-4, backend="c")
+        assert any("parameter backend = 'c', but the FMU carries no C kernel" in m
+                   for m in inst.errors()), inst.errors()
+        assert inst.step(1e-3) == FMI_DISCARD
+    finally:
+        inst.free()
+
+
+@needs_c
+def test_missing_extension_falls_back_to_numba_then_numpy(fmu_path: Path,
+                                                          tmp_path: Path) -> None:
+    """The FMU with its extension file deleted, in a host without numba: backend auto
+    runs numpy and says why (no C kernel, no numba); backend c fails initialisation. In a
+    process of its own: in this one the FMU's package (same digest) has its C kernel."""
+    stripped = tmp_path / "Isolator3UPU.fmu"
+    with zipfile.ZipFile(fmu_path) as source, zipfile.ZipFile(stripped, "w") as target:
+        for info in source.infolist():
+            if not info.filename.startswith("resources/isolator_tmm/_ckernel"):
+                target.writestr(info, source.read(info.filename))
+    script = textwrap.dedent(f"""
+        import json, sys
+        sys.modules["numba"] = None
+        import fmpy
+        runs = {{}}
+        for backend in ("auto", "c"):
+            messages = []
+            def logger(env, instance, status, category, message):
+                messages.append([status, message.decode()])
+            try:
+                r = fmpy.simulate_fmu({str(stripped)!r}, stop_time=0.002,
+                                      output_interval=0.001, debug_logging=True,
+                                      start_values={{"backend": backend}}, logger=logger)
+                z = float(r["platform_z"][-1])
+            except Exception as exc:
+                z = None
+            runs[backend] = {{"z": z, "messages": messages}}
+        print(json.dumps(runs))
+    """)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    runs = json.loads(done.stdout.strip().splitlines()[-1])
+    auto = [m for _, m in runs["auto"]["messages"] if m.startswith("solver backend")]
+    assert auto and auto[0].startswith("solver backend numpy"), runs["auto"]
+    assert "is missing from its resources" in auto[0] and "numba does not import" in auto[0]
+    assert abs(runs["auto"]["z"] - 0.0911) < 1e-3
+    c_errors = [m for status, m in runs["c"]["messages"] if status >= 3]
+    assert any("parameter backend = 'c', but the FMU's C kernel" in m for m in c_errors), \
+        runs["c"]
+
+
+@pytest.mark.skipif(not Path("/proc/cpuinfo").is_file(), reason="Linux CPU flags")
+def test_extension_of_another_machine_is_not_loaded(tmp_path: Path) -> None:
+    """The note the builder writes decides: another Python tag, system or CPU (an
+    instruction set the host lacks would kill it with SIGILL) means no C kernel."""
+    import importlib.machinery
+    import platform
+
+    check = _slave_module()._native_problem
+    assert "carries no C kernel" in check(tmp_path)
+    (tmp_path / "isolator_tmm").mkdir()
+    name = f"_ckernel{importlib.machinery.EXTENSION_SUFFIXES[0]}"
+    (tmp_path / "isolator_tmm" / name).write_bytes(b"")
+    note = {"file": name, "system": platform.system(), "machine": platform.machine(),
+            "cpu_flags": []}
+
+    def problem(**changes: Any) -> str | None:
+        (tmp_path / NATIVE_FILE).write_text(json.dumps({**note, **changes}))
+        return check(tmp_path)
+
+    assert problem() is None
+    assert "another Python" in str(problem(file="_ckernel.cpython-39-x86_64-linux-gnu.so"))
+    assert "built on" in str(problem(machine="vax"))
+    assert "avx9000" in str(problem(cpu_flags=["avx9000"]))
+    from isolator_tmm.fmu_build import native_note
+
+    here = native_note(tmp_path / "isolator_tmm" / name)
+    assert problem(**here) is None   # this machine's note: its own CPU has every flag
 
 
 # ------------------------------------------------------------------------------ bad input

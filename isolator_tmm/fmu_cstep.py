@@ -1,0 +1,118 @@
+"""One communication step of the FMU in one C call (``fmu_cstep.c``), for the C kernel.
+
+What :func:`isolator_tmm.fmu_step.comm_step` is for the numba kernel: the FMU slave
+(``fmu_src/isolator3upu.py``) hands over the values received for the step's end, and one
+call of ``tmm_comm_step`` advances the input curves, samples them at the internal steps'
+ends, runs the steps (``tmm_run_steps`` of ckernel.c) and packs the outputs. The arrays
+and their layouts are fmu_step's (see its docstring): a curve is (5, width), its
+coefficients (k + 1, 4). The C function is in the extension of the C kernel
+(``isolator_tmm._ckernel``, built by setup.py from ckernel.c and fmu_cstep.c) and is
+called through :mod:`ctypes` with one pointer: :class:`CommStep` fills a struct of
+pointers into the arrays once, so that a step costs the copy of the received values and
+the call (about 1 us), not the conversion of twenty arguments.
+
+Importing this module raises ImportError where the C kernel does not import, or
+AttributeError where its extension was built without fmu_cstep.c; the slave then takes
+its Python path (Simulation.advance on the C kernel).
+"""
+
+from __future__ import annotations
+
+import ctypes
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .ckernel import _LIB, Kernel
+
+Array = NDArray[np.float64]
+
+_p, _i64, _f64 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
+
+
+class _Comm(ctypes.Structure):
+    """tmm_comm_t of fmu_cstep.c, field by field."""
+
+    _fields_ = [("w", _p), ("bodies", _p), ("hinges", _p), ("platform", _p),
+                ("dt", _f64), ("beta", _f64), ("gamma", _f64), ("iterations", _i64),
+                ("k", _i64), ("n_base", _i64), ("n_forces", _i64), ("n_out", _i64),
+                ("workspace_limit", _f64), ("received", _p), ("base", _p), ("forces", _p),
+                ("base_coef", _p), ("force_coef", _p), ("poses", _p), ("force_values", _p),
+                ("sample", _p), ("out", _p), ("done", _i64)]
+
+
+_COMM_STEP = _LIB.tmm_comm_step   # AttributeError: an extension without fmu_cstep.c
+_COMM_STEP.argtypes = [_p]
+_COMM_STEP.restype = ctypes.c_int
+
+
+def _address(a: np.ndarray, dtype: type, shape: tuple[int, ...], name: str) -> int:
+    """The data address of a C-contiguous array of dtype and shape (C reads it raw)."""
+    if a.dtype != dtype or not a.flags.c_contiguous or a.shape != shape:
+        raise ValueError(f"{name}: need a C-contiguous {np.dtype(dtype).name} array of "
+                         f"shape {shape}, got {a.dtype} {a.shape}")
+    return a.ctypes.data
+
+
+class CommStep:
+    """tmm_comm_step bound to one solver state and one step size.
+
+    kernel : the ckernel.Kernel whose work arrays hold the linearisation point (loaded)
+    body, hinge, platform : the solver's state (nb, 3, 6), (nh, 3, 6), (3, 6), C-ordered
+        float64, advanced in place
+    dt, beta, gamma, iterations : the Newmark rule and passes per step
+    base, forces : the curves (5, 6) and (5, branches), advanced in place
+    base_coef, force_coef : their coefficients (k + 1, 4), k the internal steps
+    workspace_limit : kernel._run_steps's
+    out : (outputs + 12,) the FMU's outputs, written by every full step
+
+    The arrays are kept here (the struct points into them); calling the object with the
+    received values (base pose, then forces) runs one communication step and returns
+    (status, steps done), as fmu_step.comm_step does.
+    """
+
+    def __init__(self, kernel: Kernel, body: Array, hinge: Array, platform: Array,
+                 dt: float, beta: float, gamma: float, iterations: int, base: Array,
+                 base_coef: Array, forces: Array, force_coef: Array,
+                 workspace_limit: float, out: Array) -> None:
+        n_out = len(kernel.ws.outputs)
+        k = base_coef.shape[0] - 1
+        n = forces.shape[1]
+        f64 = np.float64
+        self.poses = np.zeros((k, 6))
+        self.force_values = np.zeros((k, n))
+        self.sample = np.full(k, -1, dtype=np.int64)
+        self._received = (ctypes.c_double * (6 + n))()
+        self._arrays = (kernel, body, hinge, platform, base, base_coef, forces, force_coef,
+                        out)   # alive as long as the struct points into them
+        st = _Comm()
+        st.w = ctypes.addressof(kernel._struct)
+        st.bodies = _address(body, f64, body.shape, "body")
+        st.hinges = _address(hinge, f64, hinge.shape, "hinge")
+        st.platform = _address(platform, f64, (3, 6), "platform")
+        st.dt, st.beta, st.gamma = float(dt), float(beta), float(gamma)
+        st.iterations, st.k, st.n_base, st.n_forces = int(iterations), k, 6, n
+        st.n_out = n_out
+        st.workspace_limit = float(workspace_limit)
+        st.received = ctypes.addressof(self._received)
+        st.base = _address(base, f64, (5, 6), "base")
+        st.forces = _address(forces, f64, (5, n), "forces")
+        st.base_coef = _address(base_coef, f64, (k + 1, 4), "base_coef")
+        st.force_coef = _address(force_coef, f64, (k + 1, 4), "force_coef")
+        st.poses = _address(self.poses, f64, (k, 6), "poses")
+        st.force_values = _address(self.force_values, f64, (k, n), "force_values")
+        st.sample = _address(self.sample, np.int64, (k,), "sample")
+        st.out = _address(out, f64, (n_out + 12,), "out")
+        if body.shape != (len(kernel.ws.body_b), 3, 6) or \
+                hinge.shape != (len(kernel.ws.hinge_b), 3, 6):
+            raise ValueError(f"body {body.shape}, hinge {hinge.shape}: not the kernel's "
+                             f"elements")
+        self._struct = st
+        self._ref = ctypes.byref(st)
+
+    def __call__(self, received: Sequence[float]) -> tuple[int, int]:
+        """One communication step to the received values (6 base, then the forces)."""
+        self._received[:] = received
+        status = _COMM_STEP(self._ref)
+        return status, self._struct.done
