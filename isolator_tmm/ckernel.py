@@ -134,6 +134,12 @@ class Kernel:
         self._ref = ctypes.byref(st)
         self._done = ctypes.c_int64(0)
 
+    @property
+    def address(self) -> int:
+        """Address of the kernel's C struct (tmm_t of ckernel.h), for other C entry points of
+        the extension (fmu_cstep.c); valid while this object lives."""
+        return ctypes.addressof(self._struct)
+
     def static(self, base_pose: Array, actuator_forces: Array, tolerance: float = 1e-13,
                max_passes: int = 100) -> tuple[int, PassResult]:
         """(status, result) of simulation.solve_static's iteration."""

@@ -87,7 +87,7 @@ class CommStep:
         self._arrays = (kernel, body, hinge, platform, base, base_coef, forces, force_coef,
                         out)   # alive as long as the struct points into them
         st = _Comm()
-        st.w = ctypes.addressof(kernel._struct)
+        st.w = kernel.address
         st.bodies = _address(body, f64, body.shape, "body")
         st.hinges = _address(hinge, f64, hinge.shape, "hinge")
         st.platform = _address(platform, f64, (3, 6), "platform")
