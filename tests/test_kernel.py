@@ -24,19 +24,21 @@ import math
 import os
 import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from backend_cases import (
+    NanAfter,
+    mixed_layout,
+    one_hinge,
+    paper_model,
+    relative_differences,
+)
 from conftest import next_pass_arguments
-from test_closed_form import single_hinge_layout
 
 from isolator_tmm import simulation
 from isolator_tmm.assembly import run_pass
-from isolator_tmm.excitation import BaseMotion, HarmonicBaseMotion
-from isolator_tmm.layout import Branch, Layout, build_layout, cylinder
-from isolator_tmm.model import Geometry, IsolatorModel, Motor
 from isolator_tmm.simulation import Simulation, SimulationError, solve_static
 
 kernel = pytest.importorskip("isolator_tmm.kernel")
@@ -52,35 +54,20 @@ PAPER_TOLERANCE = {
 }
 
 
-def paper_model() -> IsolatorModel:
-    return IsolatorModel().with_solver(dt=1e-4)
-
-
-def one_hinge(backend: str) -> Simulation:
-    """One body on one hinge (test_closed_form), moved along all six axes at once."""
-    k = np.array([4e4, 5e4, 6e4, 80.0, 90.0, 100.0])
-    c = np.array([6.0, 7.0, 8.0, 0.02, 0.03, 0.04])
-    layout = single_hinge_layout(k, c, 0.7, np.diag([2e-3, 3e-3, 4e-3]), height=0.05)
-    base = HarmonicBaseMotion((1e-3, 2e-3, 1e-3, 1e-2, 5e-3, 1e-2), 2 * math.pi * 15.0,
-                              phase=(0.0, 1.0, 2.0, 0.5, 1.5, 2.5))
-    return Simulation(paper_model(), base, layout=layout, backend=backend)
-
-
-def relative_differences(a: simulation.SimulationResult, b: simulation.SimulationResult
-                         ) -> dict[str, float]:
-    assert a.names == b.names
-    np.testing.assert_array_equal(a.time, b.time)
-    return {n: float(np.max(np.abs(a.outputs[n] - b.outputs[n])) / np.ptp(b.outputs[n]))
-            for n in a.names}
-
-
 @pytest.fixture(scope="module")
 def paper_runs() -> tuple[simulation.SimulationResult, simulation.SimulationResult]:
     return (Simulation(paper_model(), backend="numba").run(t_end=T_END),
             Simulation(paper_model(), backend="numpy").run(t_end=T_END))
 
 
-def test_default_backend_is_numba() -> None:
+def test_default_backend_is_numba_where_the_c_kernel_is_not(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # the C kernel (backend "c", test_ckernel.py) has the plain transfer only
+    assert simulation.default_backend("riccati") == "numba"
+    assert Simulation(paper_model(), transfer="riccati").backend == "numba"
+    real = simulation._load_kernel
+    monkeypatch.setattr(simulation, "_load_kernel",
+                        lambda name="kernel": None if name == "ckernel" else real(name))
     assert simulation.default_backend() == "numba"
     assert Simulation(paper_model()).backend == "numba"
 
@@ -88,21 +75,6 @@ def test_default_backend_is_numba() -> None:
 def test_unknown_backend_is_refused() -> None:
     with pytest.raises(ValueError, match="backend"):
         Simulation(paper_model(), backend="fortran")
-
-
-def mixed_layout() -> tuple[IsolatorModel, Layout]:
-    """Four branches, the third a hinge - body - hinge chain: any n, any chain length."""
-    model = IsolatorModel(geometry=replace(Geometry(), joint_angles_deg=(90.0, 180.0, 270.0,
-                                                                        0.0)),
-                          motor=replace(Motor(), actuator_force=(0.0,) * 4))
-    layout = build_layout(model)
-    leg = layout.branches[2]
-    whole = cylinder("whole", 0.02, float(np.linalg.norm(leg.upper_point - leg.lower_point)),
-                     7830.0, leg.hinges[0].frame, 0.5 * (leg.lower_point + leg.upper_point))
-    short = Branch("short", leg.lower_point, leg.upper_point,
-                   (leg.hinges[0], replace(leg.hinges[2], actuator=2)), (whole,), motor_index=1)
-    branches = (*layout.branches[:2], short, layout.branches[3])
-    return model.with_solver(dt=1e-4), replace(layout, branches=branches)
 
 
 @pytest.mark.parametrize("case", ["paper", "mixed"])
@@ -124,7 +96,7 @@ def test_one_pass_matches_assembly_run_pass(case: str) -> None:
 
 def test_mixed_layout_run_matches_numpy() -> None:
     model, layout = mixed_layout()
-    a = Simulation(model, layout=layout).run(t_end=0.02)
+    a = Simulation(model, layout=layout, backend="numba").run(t_end=0.02)
     b = Simulation(model, layout=layout, backend="numpy").run(t_end=0.02)
     # measured at most 2.6e-9 (platform_rz); the other outputs well below 1e-9
     for name, diff in relative_differences(a, b).items():
@@ -155,7 +127,8 @@ def test_one_hinge_matches_numpy_to_1e_9() -> None:
 
 
 def test_step_and_run_take_the_same_path() -> None:
-    stepped, ran = Simulation(paper_model()), Simulation(paper_model())
+    stepped, ran = (Simulation(paper_model(), backend="numba"),
+                   Simulation(paper_model(), backend="numba"))
     for _ in range(25):
         out = stepped.step()
     res = ran.run(t_end=25 * 1e-4, output_interval=1e-4)
@@ -168,7 +141,8 @@ def test_step_and_run_take_the_same_path() -> None:
 
 
 def test_run_records_the_same_samples_and_states_as_numpy() -> None:
-    a = Simulation(paper_model()).run(t_end=3e-3, output_interval=1e-3, record_states=True)
+    a = Simulation(paper_model(), backend="numba").run(t_end=3e-3, output_interval=1e-3,
+                                                      record_states=True)
     b = Simulation(paper_model(), backend="numpy").run(t_end=3e-3, output_interval=1e-3,
                                                         record_states=True)
     np.testing.assert_array_equal(a.time, b.time)
@@ -187,27 +161,10 @@ def test_time_varying_forces_match_numpy() -> None:
         return np.array([5.0 * math.sin(40.0 * t), -3.0, 2.0 * t])
 
     # the tolerances hold for runs of T_END: a shorter run has a smaller peak-to-peak
-    a = Simulation(paper_model(), actuator=forces).run(t_end=T_END)
+    a = Simulation(paper_model(), actuator=forces, backend="numba").run(t_end=T_END)
     b = Simulation(paper_model(), actuator=forces, backend="numpy").run(t_end=T_END)
     for name, diff in relative_differences(a, b).items():
         assert diff < PAPER_TOLERANCE[name], (name, diff)
-
-
-class NanAfter(BaseMotion):
-    """The paper's motion until t_bad, then a non-finite pose."""
-
-    def __init__(self, t_bad: float) -> None:
-        self.t_bad = t_bad
-        self.inner = HarmonicBaseMotion((0.01, 0.01, 0.01, 0, 0, 0), 2 * math.pi * 6.0)
-
-    def pose(self, t: float) -> np.ndarray:
-        return self.inner.pose(t) * (np.nan if t > self.t_bad else 1.0)
-
-    def velocity(self, t: float) -> np.ndarray:
-        return self.inner.velocity(t)
-
-    def acceleration(self, t: float) -> np.ndarray:
-        return self.inner.acceleration(t)
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
@@ -225,7 +182,7 @@ def test_second_process_loads_the_compiled_code_from_the_cache() -> None:
         "from isolator_tmm.model import IsolatorModel\n"
         "from isolator_tmm.simulation import Simulation\n"
         "from isolator_tmm import kernel\n"
-        "Simulation(IsolatorModel()).run(t_end=1e-3)\n"
+        "Simulation(IsolatorModel(), backend='numba').run(t_end=1e-3)\n"
         "s = kernel._run_steps.stats\n"
         "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))\n")
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}

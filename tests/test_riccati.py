@@ -196,8 +196,9 @@ def test_transfer_option_is_checked() -> None:
     model = IsolatorModel()
     with pytest.raises(ValueError, match="transfer"):
         Simulation(model, StaticBase(), transfer="scaled")
-    # both backends take it; the default backend is the usual one (numba where it imports)
+    # numba and numpy take it; the default backend is the one for that transfer (numba
+    # where it imports: the C kernel has the plain transfer only)
     assert Simulation(model, StaticBase(), backend="numpy",
                       transfer="riccati").transfer == "riccati"
     assert Simulation(model, StaticBase(), transfer="riccati").backend == \
-        simulation.default_backend()
+        simulation.default_backend("riccati") != "c"
