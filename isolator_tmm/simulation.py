@@ -293,7 +293,11 @@ class Simulation:
             _check_solvable(self.data, 0.0, static=True)
             status, res = self._kernel.static(np.asarray(self.base.pose(t0), dtype=float),
                                               forces)
-            if status != self._kernel.OK:
+            # a non-finite result is refused whatever the status says, as solve_static
+            # refuses it (the C kernel's convergence test does not see NaN)
+            finite = all(np.all(np.isfinite(u)) for u in (res.body_u, res.hinge_u,
+                                                          res.platform_u))
+            if status != self._kernel.OK or not finite:
                 raise SimulationError("static equilibrium did not converge")
         self.last = res
         self.state = self._co_moving_state(res, t0)
