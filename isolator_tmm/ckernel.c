@@ -43,6 +43,9 @@ static const v8 E6 = {0, 0, 0, 0, 0, 0, 1, 0};
  * (a NaN state is caught by the step's finiteness check) */
 static inline double maxd(double a, double b) { return a > b ? a : b; }
 static inline double mind(double a, double b) { return a < b ? a : b; }
+/* the larger, or NaN if b is NaN: for the convergence test of the statics, where a NaN
+ * must end the iteration as non-finite (as the numba kernel's max does) */
+static inline double max_nan(double a, double b) { return (b > a || b != b) ? b : a; }
 
 static inline d3 V(const double *a) { d3 r = {{a[0], a[1], a[2]}}; return r; }
 static inline d9 M(const double *a) { d9 r; memcpy(r.m, a, sizeof r.m); return r; }
@@ -734,9 +737,9 @@ int tmm_static(tmm_t *w, const double *pose, const double *forces, double tolera
         pass(w, 0, 1, 0.0, 0.0, pose, forces, 1);
         double change = 0.0;
         for (int64_t b = 0; b < nb; b++)
-            for (int i = 3; i < 6; i++) change = fmax(change, fabs(w->body_u[6 * (nb + b) + i] - w->body_u[6 * b + i]));
-        for (int64_t i = 0; i < 6 * nh; i++) change = fmax(change, fabs(w->hinge_u[6 * nh + i] - w->hinge_u[i]));
-        for (int i = 3; i < 6; i++) change = fmax(change, fabs(w->platform_u[6 + i] - w->platform_u[i]));
+            for (int i = 3; i < 6; i++) change = max_nan(change, fabs(w->body_u[6 * (nb + b) + i] - w->body_u[6 * b + i]));
+        for (int64_t i = 0; i < 6 * nh; i++) change = max_nan(change, fabs(w->hinge_u[6 * nh + i] - w->hinge_u[i]));
+        for (int i = 3; i < 6; i++) change = max_nan(change, fabs(w->platform_u[6 + i] - w->platform_u[i]));
         accept(w);
         if (!isfinite(change)) return NON_FINITE;
         if (change < tolerance) return OK;

@@ -1035,6 +1035,13 @@ def _run_steps(mdl: KernelModel, ws: Workspace, body: Array, hinge: Array, platf
 
 
 @_jit
+def _max_nan(a: float, b: float) -> float:
+    """The larger, or NaN if b is NaN (max drops it): a NaN change must end the statics as
+    non-finite."""
+    return b if (b > a or b != b) else a
+
+
+@_jit
 def _static(mdl: KernelModel, ws: Workspace, pose: Array, forces: Array, tolerance: float,
             max_passes: int) -> int:
     """simulation.solve_static: the pass with a0 = a1 = 0 and no history, iterated.
@@ -1067,12 +1074,12 @@ def _static(mdl: KernelModel, ws: Workspace, pose: Array, forces: Array, toleran
         change = 0.0
         for b in range(ws.body_u.shape[1]):
             for i in range(3, 6):
-                change = max(change, abs(ws.body_u[1, b, i] - ws.body_u[0, b, i]))
+                change = _max_nan(change, abs(ws.body_u[1, b, i] - ws.body_u[0, b, i]))
         for hn in range(ws.hinge_u.shape[1]):
             for i in range(6):
-                change = max(change, abs(ws.hinge_u[1, hn, i] - ws.hinge_u[0, hn, i]))
+                change = _max_nan(change, abs(ws.hinge_u[1, hn, i] - ws.hinge_u[0, hn, i]))
         for i in range(3, 6):
-            change = max(change, abs(ws.platform_u[1, i] - ws.platform_u[0, i]))
+            change = _max_nan(change, abs(ws.platform_u[1, i] - ws.platform_u[0, i]))
         _accept(ws)
         if not math.isfinite(change):
             return NON_FINITE

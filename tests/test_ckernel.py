@@ -228,9 +228,6 @@ def test_static_statuses_match_numba() -> None:
 
 
 @needs_numba
-@pytest.mark.xfail(strict=True, reason="ckernel.c tmm_static takes the largest change with "
-                   "fmax, which drops NaN: a non-finite pass returns OK, not NON_FINITE "
-                   "(Simulation.reset refuses the non-finite result itself)")
 def test_static_non_finite_status_matches_numba() -> None:
     data = Simulation(paper_model(), backend="numpy").data
     bad, forces = np.full(6, np.nan), np.zeros(3)
