@@ -1,14 +1,16 @@
 """Wall time of a batched parameter sweep of the paper's run, and its equality to single runs.
 
     python benchmarks/bench_batch.py [--cases 1000] [--workers N] [--t-end 1.0]
-                                     [--check 3] [--chunk-size C] [--model 3upu|hexapod]
+                                     [--pool auto|threads|processes] [--check 3]
+                                     [--chunk-size C] [--model 3upu|hexapod]
 
 Draws --cases parameter sets (motor.k_axial, motor.c_axial, lower_hinge.k_rotation[0],
 excitation.amplitude, excitation.frequency) from a fixed seed, runs them with
-:func:`isolator_tmm.batch.run_batch` on local processes (dt = 1e-4 s, so 10,000 steps a
-case at t_end = 1 s) and prints the wall time (pool start-up included), the time per case,
-cases per second and the cost per step it amounts to per worker. Then reruns --check of
-the cases alone with ``simulate`` and checks that the outputs are the same numbers.
+:func:`isolator_tmm.batch.run_batch` on a local pool (dt = 1e-4 s, so 10,000 steps a case
+at t_end = 1 s; by default threads on the C kernel, processes on numba or numpy) and prints
+the pool, the backend, the wall time (pool start-up included), the time per case, cases
+per second and the cost per step it amounts to per worker. Then reruns --check of the
+cases alone with ``simulate`` and checks that the outputs are the same numbers.
 """
 
 from __future__ import annotations
@@ -18,9 +20,16 @@ import time
 
 import numpy as np
 
-from isolator_tmm.batch import case_setup, chunks, default_workers, run_batch
+from isolator_tmm.batch import (
+    POOLS,
+    case_setup,
+    chunks,
+    default_pool,
+    default_workers,
+    run_batch,
+)
 from isolator_tmm.description import PRESET_NAMES, preset_model
-from isolator_tmm.simulation import simulate
+from isolator_tmm.simulation import Simulation, simulate
 
 
 def sample_cases(n: int, seed: int = 0, hinge: bool = True) -> list[dict[str, float]]:
@@ -43,6 +52,8 @@ def main() -> None:
     parser.add_argument("--t-end", type=float, default=1.0)
     parser.add_argument("--check", type=int, default=3, help="cases rerun alone")
     parser.add_argument("--chunk-size", type=int, default=None)
+    parser.add_argument("--pool", choices=POOLS, default="auto",
+                        help="local threads or processes (auto: threads on the C kernel)")
     parser.add_argument("--model", choices=PRESET_NAMES, default="3upu")
     args = parser.parse_args()
 
@@ -50,23 +61,33 @@ def main() -> None:
     cases = sample_cases(args.cases, hinge=model.layout is None)
     workers = args.workers or default_workers()
     steps = int(round(args.t_end / model.solver.dt))
-    tasks = chunks(len(cases), workers, args.chunk_size)
+    pool = default_pool(model) if args.pool == "auto" else args.pool
+    chunk_size = args.chunk_size or (1 if pool == "threads" else None)  # as run_batch
+    tasks = chunks(len(cases), workers, chunk_size)
+    short = model.with_solver(t_end=10 * model.solver.dt)
+    backend = Simulation(*case_setup(cases[0], short)).backend
     print(f"{len(cases)} cases x {steps} steps (dt = {model.solver.dt:g} s, t_end = "
-          f"{args.t_end:g} s) on {workers} worker processes, {len(tasks)} tasks of "
+          f"{args.t_end:g} s), backend {backend}, on {workers} worker "
+          f"{'threads' if pool == 'threads' else 'processes'}"
+          f"{' (in this process)' if workers == 1 else ''}, {len(tasks)} tasks of "
           f"<= {len(tasks[0])} cases")
 
-    # one case here first: compiles or loads the kernel into this process's numba cache
-    simulate(*case_setup(cases[0], model.with_solver(t_end=10 * model.solver.dt)))
+    # one case here first: loads the kernel (compiles it into numba's cache, or loads it)
+    simulate(*case_setup(cases[0], short))
     start = time.perf_counter()
+    cpu = time.process_time()
     result = run_batch(cases, model, workers=workers, chunk_size=args.chunk_size,
-                       progress=True)
+                       pool=args.pool, progress=True)
     wall = time.perf_counter() - start
+    cpu = time.process_time() - cpu
     failed = sum(e is not None for e in result.errors)
     print(f"wall time      {wall:10.2f} s   ({failed} failed cases)")
     print(f"per case       {wall / len(cases) * 1e3:10.2f} ms")
     print(f"cases/s        {len(cases) / wall:10.2f}")
     print(f"per step       {wall * workers / (len(cases) * steps) * 1e6:10.2f} us "
           f"per worker (wall x workers / steps)")
+    print(f"CPU time       {cpu:10.2f} s   of this process ({cpu / wall:.2f} x wall; "
+          f"worker processes not counted)")
     for i, error in enumerate(result.errors):
         if error is not None:
             print(f"  case {i} failed: {cases[i]}: {error}")

@@ -14,17 +14,22 @@ Keys a case leaves out keep the base model's value. ``solver.dt``, ``solver.t_en
 base model (or with ``t_end``), not per case.
 
 Every case runs exactly what a single run does, ``simulate(*case_setup(case, model))``,
-so its outputs are the same floating-point numbers. Cases are sent in chunks to an
-executor: by default a local :class:`concurrent.futures.ProcessPoolExecutor` (the
-compiled kernel holds the GIL, so threads would not run two cases at once); anything
-with the ``concurrent.futures`` ``submit`` interface works, a ``dask.distributed.Client``
-included, with no other change::
+so its outputs are the same floating-point numbers. Cases are sent in tasks to an
+executor. By default that is a local pool of one worker per CPU (:func:`default_workers`):
+threads where the cases run on the C kernel, which releases the GIL during its steps, so
+that two threads step two cases at once with no worker start-up and no results to pickle;
+processes where they run on numba (whose kernel holds the GIL) or numpy
+(:func:`default_pool`). Anything with the ``concurrent.futures`` ``submit`` interface
+works as well, a ``dask.distributed.Client`` included, with no other change::
 
     cases = grid({"motor.k_axial": [3000.0, 9830.0, 72500.0],
                   "motor.c_axial": [0.0, 100.0, 200.0]})
-    result = run_batch(cases)                  # local processes
+    result = run_batch(cases)                  # local threads (C kernel) or processes
     result = run_batch(cases, executor=client) # a Dask cluster
     result.peak_to_peak(settle=0.5)            # (cases, outputs)
+
+Each case builds its own Simulation (and kernel work arrays) in the worker that runs it;
+the workers share only the frozen base model and the case dicts, which they do not change.
 
 A script that runs local processes needs the usual ``if __name__ == "__main__":`` guard
 where the platform starts worker processes by re-importing the script (macOS, Windows).
@@ -39,7 +44,7 @@ import math
 import os
 import re
 from collections.abc import Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Protocol
@@ -61,6 +66,8 @@ EXCITATION = {"excitation.amplitude": (0.01, "m", 0.0, False),
 SHARED_KEYS = ("solver.dt", "solver.t_end", "solver.output_interval")
 #: most cases per task when the chunk size is chosen automatically
 MAX_CHUNK = 16
+#: the local pools run_batch can start: "auto" is default_pool's choice
+POOLS = ("auto", "threads", "processes")
 
 _KEY = re.compile(r"^([a-z_]+)\.([a-z_]+)(?:\[(\d+)\])?$")
 
@@ -252,7 +259,8 @@ def parameter_value(case: Mapping[str, Any], key: str, model: IsolatorModel) -> 
 def run_cases(model: IsolatorModel, cases: Sequence[Mapping[str, Any]]
               ) -> tuple[Array, Array, list[str | None]]:
     """Run cases one after the other here: (times (n,) s, outputs (cases, n, outputs),
-    error message or None per case). The task that run_batch sends to workers.
+    error message or None per case). The task that run_batch sends to workers; it
+    reads model and cases only, so threads may run it at once.
 
     A case whose solver fails (SimulationError) gets NaN outputs and its message.
     """
@@ -301,9 +309,26 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def default_pool(model: IsolatorModel | None = None) -> str:
+    """The local pool run_batch starts for cases of model: "threads" where they run on
+    the C kernel (built here, and every hinge law uncoupled), whose calls release the GIL;
+    else "processes" (numba's kernel and the numpy path hold it)."""
+    from .assembly import assembly_data
+    from .layout import build_layout
+    from .simulation import default_backend
+
+    model = IsolatorModel() if model is None else model
+    if default_backend("plain") != "c":
+        return "processes"
+    # a case cannot change the layout (SECTIONS has no [layout]), so neither which hinge
+    # laws are coupled: the base model decides the backend of every case
+    return "threads" if assembly_data(build_layout(model)).all_diagonal else "processes"
+
+
 def chunks(n_cases: int, workers: int, chunk_size: int | None = None) -> list[range]:
     """Index ranges of the tasks: chunk_size cases each, by default about four tasks per
-    worker (and at most MAX_CHUNK cases) so that start-up is shared and the load balances."""
+    worker (and at most MAX_CHUNK cases) so that start-up is shared and the load balances.
+    (run_batch's local threads take one case per task: they have no start-up to share.)"""
     if chunk_size is None:
         chunk_size = max(1, min(MAX_CHUNK, math.ceil(n_cases / (4 * max(workers, 1)))))
     if chunk_size < 1:
@@ -314,7 +339,7 @@ def chunks(n_cases: int, workers: int, chunk_size: int | None = None) -> list[ra
 def run_batch(cases: Sequence[Mapping[str, Any]], model: IsolatorModel | None = None, *,
               t_end: float | None = None, executor: Executor | None = None,
               workers: int | None = None, chunk_size: int | None = None,
-              progress: bool = False) -> BatchResult:
+              pool: str = "auto", progress: bool = False) -> BatchResult:
     """Run every case (see the module docstring) and collect the results by parameter.
 
     Parameters
@@ -324,11 +349,14 @@ def run_batch(cases: Sequence[Mapping[str, Any]], model: IsolatorModel | None = 
     t_end : end time of every case, s; default ``model.solver.t_end``.
     executor : where the tasks run: anything with ``submit(fn, *args)`` returning a
         future with ``result()`` (a concurrent.futures executor, a
-        ``dask.distributed.Client``). Default: a local process pool of ``workers``
-        processes, or this process alone when ``workers == 1`` or there is one task.
-    workers : local processes (default :func:`default_workers`); with an executor, only
+        ``dask.distributed.Client``). Default: a local pool (see pool) of ``workers``
+        workers, or this thread alone when ``workers == 1`` or there is one task.
+    workers : local workers (default :func:`default_workers`); with an executor, only
         used to size the chunks.
-    chunk_size : cases per task; default see :func:`chunks`.
+    chunk_size : cases per task; default one for local threads, else see :func:`chunks`.
+    pool : the local pool: "threads", "processes" or "auto" (default), the choice of
+        :func:`default_pool` (threads on the C kernel, else processes). Only without an
+        executor.
     progress : draw a progress bar on stderr (where it is a terminal), one tick a case.
 
     Raises ModelError (before anything runs) for an unknown key or a refused value.
@@ -340,11 +368,21 @@ def run_batch(cases: Sequence[Mapping[str, Any]], model: IsolatorModel | None = 
     keys = check_cases(cases, model)
     if workers is not None and workers < 1:
         raise ValueError(f"workers = {workers}: must be >= 1")
+    if pool not in POOLS:
+        raise ValueError(f"pool = {pool!r}: must be one of {', '.join(POOLS)}")
+    if executor is not None and pool != "auto":
+        raise ValueError(f"pool = {pool!r} selects the local pool: give it or an "
+                         f"executor, not both")
     n_workers = workers if workers is not None else default_workers()
+    kind = pool
+    if executor is None and kind == "auto":
+        kind = default_pool(model)
+    if executor is None and kind == "threads" and chunk_size is None:
+        chunk_size = 1
     tasks = chunks(len(cases), n_workers, chunk_size)
     parts: list[tuple[Array, Array, list[str | None]]] = []
     bar = _progress_bar(len(cases)) if progress else None
-    pool = None
+    local = None
     try:
         if executor is None and (n_workers == 1 or len(tasks) == 1):
             for task in tasks:
@@ -353,17 +391,20 @@ def run_batch(cases: Sequence[Mapping[str, Any]], model: IsolatorModel | None = 
                     bar.update(len(task))
         else:
             if executor is None:
-                pool = ProcessPoolExecutor(max_workers=min(n_workers, len(tasks)))
-                executor = pool
+                size = min(n_workers, len(tasks))
+                local = (ThreadPoolExecutor(size, thread_name_prefix="isolator-batch")
+                         if kind == "threads" else ProcessPoolExecutor(size))
+                executor = local
             futures = [executor.submit(run_cases, model, [cases[i] for i in task])
                        for task in tasks]
+            # results in task order, collected (and the bar drawn) by this thread alone
             for task, future in zip(tasks, futures, strict=True):
                 parts.append(future.result())
                 if bar is not None:
                     bar.update(len(task))
     finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
+        if local is not None:
+            local.shutdown(cancel_futures=True)
         if bar is not None:
             bar.close()
     times = parts[0][0]

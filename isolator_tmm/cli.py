@@ -484,11 +484,12 @@ def add_batch_command(commands: argparse._SubParsersAction,
     """The batch subcommand: many cases of the simulate run (isolator_tmm.batch)."""
     batch = commands.add_parser(
         "batch", parents=list(parents),
-        help="run a parameter sweep of the simulate case on local processes",
+        help="run a parameter sweep of the simulate case on local workers",
         description="Run the cartesian product of the --param values, each case the "
                     "simulate run (eq. 22 base motion from static equilibrium), on "
-                    "local worker processes. Prints the peak-to-peak of the platform "
-                    "motion of each case after --settle; --out writes every output's.")
+                    "local workers (threads on the C kernel, else processes). Prints "
+                    "the peak-to-peak of the platform motion of each case after "
+                    "--settle; --out writes every output's.")
     batch.add_argument("--param", metavar="KEY=VALUES", action="append", default=[],
                        help="a swept parameter: a config key (motor.k_axial, "
                             "lower_hinge.k_rotation[0], ...) or excitation.amplitude [m] "
@@ -501,7 +502,8 @@ def add_batch_command(commands: argparse._SubParsersAction,
                        help="summarise the samples after s seconds (default half the run)")
     batch.add_argument("--workers", metavar="N", type=_number(int, 1, False,
                                                               "an integer >= 1"),
-                       help="worker processes (default: the CPUs available)")
+                       help="local workers, threads on the C kernel, else processes "
+                            "(default: the CPUs available)")
     batch.add_argument("--out", metavar="FILE.csv", type=Path,
                        help="write a CSV: one row per case, its parameters, the "
                             "peak-to-peak of every output and the transmissibility")

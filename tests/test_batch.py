@@ -1,5 +1,6 @@
-"""Batched sweeps: case description, refused input, labelled results equal to single runs,
-the summary CSV, the command line, and the same sweep on a Dask LocalCluster."""
+"""Batched sweeps: case description, refused input, labelled results equal to single runs
+on local processes and threads, failed cases recorded, the summary CSV, the command line,
+and the same sweep on a Dask LocalCluster."""
 
 from __future__ import annotations
 
@@ -11,18 +12,21 @@ import numpy as np
 import pytest
 from conftest import assert_one_line_error
 
+import isolator_tmm.batch as batch_module
+import isolator_tmm.simulation as simulation_module
 from isolator_tmm.batch import (
     BatchResult,
     case_setup,
     check_cases,
     chunks,
+    default_pool,
     grid,
     parse_values,
     run_batch,
 )
 from isolator_tmm.cli import main
 from isolator_tmm.model import IsolatorModel, ModelError
-from isolator_tmm.simulation import simulate
+from isolator_tmm.simulation import default_backend, simulate
 
 T_END = 0.05
 MODEL = IsolatorModel().with_solver(t_end=T_END)
@@ -40,7 +44,13 @@ def single_outputs(case: dict, names: list[str]) -> tuple[np.ndarray, np.ndarray
 @pytest.fixture(scope="module")
 def pooled() -> BatchResult:
     """The grid on a local pool of two processes, one case per task."""
-    return run_batch(CASES, MODEL, workers=2, chunk_size=1)
+    return run_batch(CASES, MODEL, workers=2, chunk_size=1, pool="processes")
+
+
+@pytest.fixture(scope="module")
+def threaded() -> BatchResult:
+    """The grid on a local pool of two threads (one case per task, the default)."""
+    return run_batch(CASES, MODEL, workers=2, pool="threads")
 
 
 def assert_equal_to_single_runs(result: BatchResult, cases: list[dict]) -> None:
@@ -73,7 +83,11 @@ def test_chunks_cover_every_case_once() -> None:
     assert chunks(5, 2, chunk_size=2) == [range(0, 2), range(2, 4), range(4, 5)]
 
 
-def test_results_are_labelled_and_equal_single_runs(pooled: BatchResult) -> None:
+@pytest.mark.parametrize("pool", ["processes", "threads"])
+def test_results_are_labelled_and_equal_single_runs(pool: str, request: pytest.FixtureRequest
+                                                    ) -> None:
+    pooled: BatchResult = request.getfixturevalue(
+        {"processes": "pooled", "threads": "threaded"}[pool])
     assert pooled.names[:3] == ["platform_x", "platform_y", "platform_z"]
     assert list(pooled.parameters) == list(AXES)
     assert pooled.parameters["motor.k_axial"].tolist() == [3000.0] * 4 + [72500.0] * 4
@@ -88,13 +102,83 @@ def test_results_are_labelled_and_equal_single_runs(pooled: BatchResult) -> None
     assert np.array_equal(pooled.case(6)["platform_z"], pooled.output("platform_z")[6])
 
 
-def test_in_process_and_thread_executor_give_the_same_numbers(pooled: BatchResult) -> None:
+def test_in_process_and_thread_executor_give_the_same_numbers(pooled: BatchResult,
+                                                              threaded: BatchResult) -> None:
     cases = CASES[:3]
     here = run_batch(cases, MODEL, workers=1)
     with ThreadPoolExecutor(2) as pool:
         threads = run_batch(cases, MODEL, executor=pool, chunk_size=2)
-    for other in (here, threads):
-        assert np.array_equal(other.outputs, pooled.outputs[:3])
+    for other in (here, threads, threaded):
+        assert np.array_equal(other.outputs[:3], pooled.outputs[:3])
+
+
+def test_the_default_pool_is_threads_on_the_c_kernel(monkeypatch: pytest.MonkeyPatch
+                                                     ) -> None:
+    from isolator_tmm.description import preset_model
+
+    expected = "threads" if default_backend() == "c" else "processes"
+    assert default_pool(MODEL) == expected
+    assert default_pool(preset_model("hexapod")) == expected
+    # numba's kernel and the numpy path hold the GIL: processes
+    monkeypatch.setattr(simulation_module, "default_backend", lambda transfer="plain": "numba")
+    assert default_pool(MODEL) == "processes"
+
+
+def test_run_batch_starts_the_default_pool(monkeypatch: pytest.MonkeyPatch) -> None:
+    started: list[str] = []
+
+    class Threads(batch_module.ThreadPoolExecutor):
+        def __init__(self, *args: object, **kwargs: object) -> None:
+            started.append("threads")
+            super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+
+    class Processes(batch_module.ProcessPoolExecutor):
+        def __init__(self, *args: object, **kwargs: object) -> None:
+            started.append("processes")
+            super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(batch_module, "ThreadPoolExecutor", Threads)
+    monkeypatch.setattr(batch_module, "ProcessPoolExecutor", Processes)
+    cases = [{}, {"motor.k_axial": 5000.0}]
+    short = MODEL.with_solver(t_end=0.002)
+    run_batch(cases, short, workers=2)
+    run_batch(cases, short, workers=2, pool="threads")
+    run_batch(cases, short, workers=1, pool="processes")   # one worker: this thread
+    assert started == [default_pool(short), "threads"]
+
+
+def test_the_same_case_in_many_threads_gives_the_same_numbers() -> None:
+    """Threads share no mutable state: four copies of a case stepped at once by four
+    threads, each the same numbers as the case alone."""
+    case = CASES[5]
+    result = run_batch([case] * 4, MODEL, workers=4, pool="threads")
+    assert result.errors == (None,) * 4
+    assert_equal_to_single_runs(result, [case] * 4)
+
+
+@pytest.mark.parametrize("pool", ["threads", "processes"])
+def test_failed_cases_are_recorded_and_the_rest_run(pool: str) -> None:
+    short = MODEL.with_solver(t_end=0.01)
+    cases = [{"motor.k_axial": 5000.0}, {"excitation.amplitude": 100.0}, {},
+             {"excitation.amplitude": 50.0, "excitation.frequency": 20.0}]
+    result = run_batch(cases, short, workers=2, pool=pool)
+    assert result.errors[0] is None and result.errors[2] is None
+    for i in (1, 3):
+        assert "left the workspace" in str(result.errors[i])
+        assert np.all(np.isnan(result.outputs[i]))
+    for i in (0, 2):
+        single = simulate(*case_setup(cases[i], short))
+        assert np.array_equal(single.time, result.time)
+        for j, name in enumerate(result.names):
+            assert np.array_equal(single.outputs[name], result.outputs[i, :, j])
+    assert result.parameters["excitation.amplitude"].tolist() == [0.01, 100.0, 0.01, 50.0]
+
+
+def test_pool_is_checked() -> None:
+    with pytest.raises(ValueError, match="pool = 'fibres'"):
+        run_batch([{}], MODEL, pool="fibres")
+    with ThreadPoolExecutor(1) as pool, pytest.raises(ValueError, match="not both"):
+        run_batch([{}], MODEL, executor=pool, pool="threads")
 
 
 def test_cases_may_leave_keys_out_and_t_end_is_shared() -> None:
