@@ -28,8 +28,10 @@ works as well, a ``dask.distributed.Client`` included, with no other change::
     result = run_batch(cases, executor=client) # a Dask cluster
     result.peak_to_peak(settle=0.5)            # (cases, outputs)
 
-Each case builds its own Simulation (and kernel work arrays) in the worker that runs it;
-the workers share only the frozen base model and the case dicts, which they do not change.
+Each case builds its own Simulation (and kernel work arrays) in the worker that runs it.
+Local threads share only the frozen base model and read-only per-case setups (the
+validated model and base motion of each case, made when run_batch checks the cases, so
+no case is validated twice); nothing module-global changes while they run.
 
 A script that runs local processes needs the usual ``if __name__ == "__main__":`` guard
 where the platform starts worker processes by re-importing the script (macOS, Windows).
@@ -227,20 +229,27 @@ def check_cases(cases: Sequence[Mapping[str, Any]], model: IsolatorModel | None 
     Raises ModelError naming the case and the key of the first refused entry, or a
     case that changes the number of branches.
     """
-    model = IsolatorModel() if model is None else model
+    return _checked_setups(cases, IsolatorModel() if model is None else model)[0]
+
+
+def _checked_setups(cases: Sequence[Mapping[str, Any]], model: IsolatorModel
+                    ) -> tuple[list[str], list[tuple[IsolatorModel, BaseMotion]]]:
+    """check_cases's keys and every case's case_setup (local threads run these)."""
     if len(cases) == 0:
         raise ModelError("no cases to run")
     keys: list[str] = []
+    setups: list[tuple[IsolatorModel, BaseMotion]] = []
     for i, case in enumerate(cases):
         try:
-            case_model, _ = case_setup(case, model)
+            case_model, base = case_setup(case, model)
         except ModelError as exc:
             raise ModelError(f"case {i}: {exc}") from None
         if case_model.branch_count != model.branch_count:
             raise ModelError(f"case {i}: changes the number of branches from "
                              f"{model.branch_count} to {case_model.branch_count}")
         keys += [k for k in case if k not in keys]
-    return keys
+        setups.append((case_model, base))
+    return keys, setups
 
 
 def parameter_value(case: Mapping[str, Any], key: str, model: IsolatorModel) -> Any:
@@ -264,14 +273,20 @@ def run_cases(model: IsolatorModel, cases: Sequence[Mapping[str, Any]]
 
     A case whose solver fails (SimulationError) gets NaN outputs and its message.
     """
+    return run_setups(model, [case_setup(case, model) for case in cases])
+
+
+def run_setups(model: IsolatorModel, setups: Sequence[tuple[IsolatorModel, BaseMotion]]
+               ) -> tuple[Array, Array, list[str | None]]:
+    """run_cases on the cases' ``case_setup(case, model)``: the task of local threads,
+    which take the setups run_batch made when it checked the cases."""
     from .simulation import SimulationError, simulate
 
     names = output_names(model.branch_count)
     tables: list[Array | None] = []
     errors: list[str | None] = []
     times: Array | None = None
-    for case in cases:
-        case_model, base = case_setup(case, model)
+    for case_model, base in setups:
         try:
             res = simulate(case_model, base)
         except SimulationError as exc:
@@ -283,7 +298,7 @@ def run_cases(model: IsolatorModel, cases: Sequence[Mapping[str, Any]]
         errors.append(None)
     if times is None:   # every case failed: the times the model would have sampled
         times = _sample_times(model)
-    out = np.full((len(cases), len(times), len(names)), np.nan)
+    out = np.full((len(setups), len(times), len(names)), np.nan)
     for i, table in enumerate(tables):
         if table is not None:
             out[i] = table
@@ -365,7 +380,7 @@ def run_batch(cases: Sequence[Mapping[str, Any]], model: IsolatorModel | None = 
     if t_end is not None:
         model = model.with_solver(t_end=float(t_end))
     cases = [dict(c) for c in cases]
-    keys = check_cases(cases, model)
+    keys, setups = _checked_setups(cases, model)
     if workers is not None and workers < 1:
         raise ValueError(f"workers = {workers}: must be >= 1")
     if pool not in POOLS:
@@ -386,7 +401,7 @@ def run_batch(cases: Sequence[Mapping[str, Any]], model: IsolatorModel | None = 
     try:
         if executor is None and (n_workers == 1 or len(tasks) == 1):
             for task in tasks:
-                parts.append(run_cases(model, [cases[i] for i in task]))
+                parts.append(run_setups(model, [setups[i] for i in task]))
                 if bar is not None:
                     bar.update(len(task))
         else:
@@ -395,8 +410,13 @@ def run_batch(cases: Sequence[Mapping[str, Any]], model: IsolatorModel | None = 
                 local = (ThreadPoolExecutor(size, thread_name_prefix="isolator-batch")
                          if kind == "threads" else ProcessPoolExecutor(size))
                 executor = local
-            futures = [executor.submit(run_cases, model, [cases[i] for i in task])
-                       for task in tasks]
+            if local is not None and kind == "threads":
+                # the setups already made: nothing to pickle, and no case validated twice
+                futures = [executor.submit(run_setups, model, [setups[i] for i in task])
+                           for task in tasks]
+            else:
+                futures = [executor.submit(run_cases, model, [cases[i] for i in task])
+                           for task in tasks]
             # results in task order, collected (and the bar drawn) by this thread alone
             for task, future in zip(tasks, futures, strict=True):
                 parts.append(future.result())
