@@ -67,10 +67,9 @@ def main() -> None:
     short = model.with_solver(t_end=10 * model.solver.dt)
     backend = Simulation(*case_setup(cases[0], short)).backend
     print(f"{len(cases)} cases x {steps} steps (dt = {model.solver.dt:g} s, t_end = "
-          f"{args.t_end:g} s), backend {backend}, on {workers} worker "
-          f"{'threads' if pool == 'threads' else 'processes'}"
-          f"{' (in this process)' if workers == 1 else ''}, {len(tasks)} tasks of "
-          f"<= {len(tasks[0])} cases")
+          f"{args.t_end:g} s), backend {backend}, "
+          f"{'in this process' if workers == 1 else f'on {workers} worker {pool}'}, "
+          f"{len(tasks)} tasks of <= {len(tasks[0])} cases")
 
     # one case here first: loads the kernel (compiles it into numba's cache, or loads it)
     simulate(*case_setup(cases[0], short))
