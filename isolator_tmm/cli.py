@@ -23,7 +23,7 @@ from . import __version__
 from .description import PRESET_NAMES, preset_model
 from .excitation import paper_base_motion
 from .fmu_build import add_build_fmu_command
-from .io import write_csv
+from .io import CsvWriter, write_csv
 from .layout import output_names
 from .model import IsolatorModel, ModelError, load_model
 from .outputs import output_unit
@@ -597,14 +597,16 @@ def run_simulate(args: argparse.Namespace) -> int:
     # imported here so that --help and refused input answer without loading the solver
     from .simulation import SimulationError, simulate
 
+    names = output_names(model.branch_count)
+    # the CSV text is formatted while the solver steps (Simulation.run's sink)
+    csv = CsvWriter(args.out, ["time", *names]) if args.out is not None else None
     try:
-        result = simulate(model, paper_base_motion(), progress=True)
+        result = simulate(model, paper_base_motion(), progress=True,
+                          sink=None if csv is None else csv.add)
     except SimulationError as exc:
         raise CliError(f"simulation failed: {exc}", EXIT_SOLVER) from None
-    names = output_names(model.branch_count)
-    if args.out is not None:
-        _write(args.out, lambda: write_csv(
-            args.out, ["time", *names], [result.time, *(result.outputs[n] for n in names)]))
+    if csv is not None:
+        _write(args.out, csv.write)
     if args.plot is not None:
         from .plotting import save_simulation_plot
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import os
 import tempfile
 from collections.abc import Iterator, Sequence
@@ -62,9 +61,39 @@ def write_csv(path: Path | str, names: Sequence[str], columns: Sequence[ArrayLik
     if len(lengths) > 1:
         raise ValueError(f"write_csv: columns differ in length: {sorted(lengths)}")
     table = np.column_stack(arrays)
-    buffer = io.StringIO()
-    # 12 significant digits keep micrometre strokes and newton forces well above the
-    # solver's own accuracy while keeping the file readable
-    np.savetxt(buffer, table, fmt="%.12g", delimiter=",", header=",".join(names),
-               comments="")
-    write_text_atomic(Path(path), buffer.getvalue())
+    write_text_atomic(Path(path), csv_header(names) + csv_rows(table))
+
+
+# 12 significant digits keep micrometre strokes and newton forces well above the solver's
+# own accuracy while keeping the file readable
+CSV_FORMAT = "%.12g"
+
+
+def csv_header(names: Sequence[str]) -> str:
+    """The header line of write_csv's file."""
+    return ",".join(names) + "\n"
+
+
+def csv_rows(table: ArrayLike) -> str:
+    """The lines of write_csv's file for the rows of a 2-D table (np.savetxt's text)."""
+    rows = np.asarray(table, dtype=float)
+    line = ",".join([CSV_FORMAT] * rows.shape[1]) + "\n"
+    return "".join([line % tuple(row) for row in rows.tolist()])
+
+
+class CsvWriter:
+    """A CSV file written block by block, then atomically: ``add`` formats rows as they
+    come (a simulation's sink), ``write`` puts the whole text in place. Same text as
+    write_csv's."""
+
+    def __init__(self, path: Path | str, names: Sequence[str]) -> None:
+        self.path = Path(path)
+        self.names = list(names)
+        self._parts = [csv_header(names)]
+
+    def add(self, times: ArrayLike, outputs: ArrayLike) -> None:
+        """Rows of (time, outputs...): times (k,), outputs (k, len(names) - 1)."""
+        self._parts.append(csv_rows(np.column_stack([times, outputs])))
+
+    def write(self) -> None:
+        write_text_atomic(self.path, "".join(self._parts))

@@ -15,6 +15,8 @@ takes the model and transfer.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from types import ModuleType
 
@@ -42,6 +44,8 @@ from .rotation import (
 )
 
 Array = NDArray[np.float64]
+#: Simulation.run's sink: (times (k,), outputs (k, outputs)) of each new block of samples
+SampleSink = Callable[[Array, Array], None]
 
 
 BACKENDS = ("c", "numba", "numpy")
@@ -486,8 +490,16 @@ class Simulation:
         return self.current_outputs
 
     def run(self, t_end: float | None = None, output_interval: float | None = None,
-            progress: bool = False, record_states: bool = False) -> SimulationResult:
-        """Step from the current time to t_end (s), sampling every output_interval (s)."""
+            progress: bool = False, record_states: bool = False,
+            sink: SampleSink | None = None) -> SimulationResult:
+        """Step from the current time to t_end (s), sampling every output_interval (s).
+
+        sink : called with each new block of samples, in order, as (times (k,), outputs
+            (k, len(names))), the first block holding the start; on the C backend each
+            block is handled while the next steps run (the kernel releases the GIL), so
+            that a writer's formatting costs no time. The arrays are the result's own:
+            read, do not keep or change them.
+        """
         s = self.model.solver
         t_end = s.t_end if t_end is None else t_end
         interval = s.output_interval if output_interval is None else output_interval
@@ -495,7 +507,7 @@ class Simulation:
         n_steps = int(round((t_end - self.time) / dt))
         stride = max(1, int(round(interval / dt)))
         if self._kernel is not None:
-            return self._run_kernel(n_steps, stride, progress, record_states)
+            return self._run_kernel(n_steps, stride, progress, record_states, sink)
         times = [self.time]
         rows = [list(self.current_outputs.values())]
         states = [self.last.states.copy()] if record_states else []
@@ -516,15 +528,21 @@ class Simulation:
             if bar is not None:
                 bar.close()
         table = np.array(rows)
+        if sink is not None:
+            sink(np.array(times), table)
         outputs = {k: table[:, i] for i, k in enumerate(self.names)}
         return SimulationResult(np.array(times), outputs, list(self.names),
                                 np.array(states) if record_states else None)
 
 
     # ------------------------------------------------------- compiled backend
-    def _run_kernel(self, n_steps: int, stride: int, progress: bool, record_states: bool
-                    ) -> SimulationResult:
-        """Simulation.run on the compiled kernel: chunks of RUN_CHUNK steps per call."""
+    def _run_kernel(self, n_steps: int, stride: int, progress: bool, record_states: bool,
+                    sink: SampleSink | None = None) -> SimulationResult:
+        """Simulation.run on the compiled kernel: chunks of RUN_CHUNK steps per call.
+
+        With a sink on the C backend, each chunk's steps run in a helper thread while the
+        sink takes the samples of the chunk before (the kernel does not hold the GIL).
+        """
         # the times the numpy path reaches by adding dt step after step (cumsum adds in
         # order, so they are the same floating-point numbers)
         times = np.cumsum(np.concatenate([[self.time], np.full(n_steps, self.coefficients.dt)]))
@@ -535,24 +553,48 @@ class Simulation:
         rows[sampled] = np.arange(n_samples)
         table = np.empty((1 + n_samples, len(self.names)))
         table[0] = list(self.current_outputs.values())
+        sample_times = np.concatenate([[times[0]], times[1:][sampled]])
+        sampled_before = np.concatenate([[0], np.cumsum(sampled)])
         states = None
         if record_states:
             states = np.empty((1 + n_samples,) + self.last.states.shape)
             states[0] = self.last.states
         bar = _progress_bar(n_steps, "simulate") if progress else None
+        pool = (ThreadPoolExecutor(1, thread_name_prefix="isolator-tmm-steps")
+                if sink is not None and self.backend == "c" else None)
+        done = 0        # table rows handed to the sink
+
+        def hand_over(upto: int) -> None:
+            nonlocal done
+            if sink is not None and upto > done:
+                sink(sample_times[done:upto], table[done:upto])
+                done = upto
+
         try:
             for start in range(0, n_steps, RUN_CHUNK):
                 stop = min(start + RUN_CHUNK, n_steps)
                 t = times[start + 1:stop + 1]
-                self._kernel_steps(self.coefficients, t, _base_poses(self.base, t),
-                                   self._forces_at(t), rows[start:stop], table[1:],
-                                   None if states is None else states[1:])
+                chunk = (self.coefficients, t, _base_poses(self.base, t), self._forces_at(t),
+                         rows[start:stop], table[1:],
+                         None if states is None else states[1:])
+                ready = 1 + int(sampled_before[start])   # table rows of the steps before
+                if pool is None:
+                    hand_over(ready)
+                    self._kernel_steps(*chunk)
+                else:
+                    future = pool.submit(self._kernel_steps, *chunk)
+                    try:
+                        hand_over(ready)
+                    finally:
+                        future.result()
                 if bar is not None:
                     bar.update(stop - start)
+            hand_over(len(table))
         finally:
+            if pool is not None:
+                pool.shutdown()
             if bar is not None:
                 bar.close()
-        sample_times = np.concatenate([[times[0]], times[1:][sampled]])
         outputs = {k: table[:, i].copy() for i, k in enumerate(self.names)}
         return SimulationResult(sample_times, outputs, list(self.names), states)
 
@@ -630,14 +672,15 @@ def _progress_bar(total: int, label: str):  # type: ignore[no-untyped-def]
 def simulate(model: IsolatorModel, base: BaseMotion | None = None,
              actuator: ActuatorForces | None = None, *, progress: bool = False,
              record_states: bool = False, layout: Layout | None = None,
-             backend: str | None = None) -> SimulationResult:
+             backend: str | None = None, sink: SampleSink | None = None) -> SimulationResult:
     """Run the model from static equilibrium to ``model.solver.t_end``.
 
     Base motion defaults to the paper's eq. (22); outputs are sampled every
-    ``model.solver.output_interval``. backend as for :class:`Simulation`.
+    ``model.solver.output_interval``. backend as for :class:`Simulation`, sink as for
+    :meth:`Simulation.run`.
     """
     sim = Simulation(model, base, actuator, layout, backend)
-    return sim.run(progress=progress, record_states=record_states)
+    return sim.run(progress=progress, record_states=record_states, sink=sink)
 
 
 def static_equilibrium(model: IsolatorModel, base_pose: Array | None = None,

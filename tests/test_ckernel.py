@@ -437,3 +437,44 @@ def test_reset_starts_again_from_the_numpy_equilibrium(paper_runs) -> None:  # t
     for name in res.names:
         np.testing.assert_array_equal(res.outputs[name], ref.outputs[name])
     assert_within(relative_differences(res, paper_runs[1]), PAPER_TOLERANCE)
+
+
+# ------------------------------------------------------------- sample sink
+@pytest.mark.parametrize("backend", ["c", "numba", "numpy"])
+def test_sink_receives_every_sample_once_in_order(backend: str) -> None:
+    """Simulation.run's sink (on C, fed while the next chunk steps in a thread) gets blocks
+    that put together are the result, and the result is the one of a run without it."""
+    model = paper_model()
+    t_end = 0.02 if backend == "numpy" else 0.9   # several RUN_CHUNK chunks on the kernels
+    blocks: list[tuple[np.ndarray, np.ndarray]] = []
+    with_sink = Simulation(model, backend=backend).run(
+        t_end=t_end, sink=lambda t, o: blocks.append((t.copy(), o.copy())))
+    plain = Simulation(model, backend=backend).run(t_end=t_end)
+    if backend != "numpy":
+        assert len(blocks) > 2
+    times = np.concatenate([t for t, _ in blocks])
+    table = np.concatenate([o for _, o in blocks])
+    np.testing.assert_array_equal(times, plain.time)
+    np.testing.assert_array_equal(with_sink.time, plain.time)
+    for i, name in enumerate(plain.names):
+        np.testing.assert_array_equal(table[:, i], plain.outputs[name])
+        np.testing.assert_array_equal(with_sink.outputs[name], plain.outputs[name])
+
+
+def test_sink_error_stops_the_run_after_the_steps_in_flight() -> None:
+    sim = Simulation(paper_model(), backend="c")
+    calls = []
+
+    def sink(t: np.ndarray, o: np.ndarray) -> None:
+        calls.append(len(t))
+        if len(calls) == 2:
+            raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        sim.run(t_end=1.0, sink=sink)
+    assert len(calls) == 2
+    # the simulation stopped where the chunk in flight ended, and still steps on
+    stopped = sim.time
+    assert 0.0 < stopped < 1.0
+    sim.run(t_end=stopped + 1e-3)
+    assert sim.time == pytest.approx(stopped + 1e-3)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from isolator_tmm.io import atomic_output, write_csv, write_text_atomic
+from isolator_tmm.io import CsvWriter, atomic_output, write_csv, write_text_atomic
 
 
 def test_write_csv_writes_header_and_rows(tmp_path: Path) -> None:
@@ -65,3 +65,19 @@ def test_atomic_output_gets_the_mode_of_a_plainly_created_file(tmp_path: Path) -
     write_text_atomic(tmp_path / "atomic.txt", "x")
     mode = stat.S_IMODE(os.stat(tmp_path / "atomic.txt").st_mode)
     assert mode == stat.S_IMODE(os.stat(plain).st_mode)
+
+
+def test_csv_writer_gives_write_csv_text(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    times, outputs = np.linspace(0.0, 1.0, 9), rng.normal(size=(9, 2)) * 1e-4
+    write_csv(tmp_path / "whole.csv", ["time", "a", "b"], [times, *outputs.T])
+    writer = CsvWriter(tmp_path / "blocks.csv", ["time", "a", "b"])
+    for lo, hi in ((0, 1), (1, 5), (5, 9)):
+        writer.add(times[lo:hi], outputs[lo:hi])
+    assert not (tmp_path / "blocks.csv").exists()      # nothing on disk before write()
+    writer.write()
+    assert (tmp_path / "blocks.csv").read_text() == (tmp_path / "whole.csv").read_text()
+    # and write_csv's text is numpy's own savetxt of the same table
+    expected = "time,a,b\n" + "".join(
+        ",".join(f"{v:.12g}" for v in row) + "\n" for row in np.column_stack([times, outputs]))
+    assert (tmp_path / "whole.csv").read_text() == expected
