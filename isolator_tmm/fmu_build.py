@@ -16,24 +16,19 @@ without it.
 
 from __future__ import annotations
 
+# ast, hashlib, platform, shutil, tempfile, zipfile and ElementTree are imported where
+# used: the command line imports this module for its build-fmu options on every command
 import argparse
-import ast
-import hashlib
 import importlib.machinery
 import importlib.util
 import json
 import math
-import platform
 import re
-import shutil
 import sys
-import tempfile
-import zipfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from types import ModuleType
 from typing import Any
-from xml.etree import ElementTree as ET
 
 from .io import atomic_output
 
@@ -86,6 +81,7 @@ def default_slave_source() -> Path:
 # ---------------------------------------------------------------------------- the bundle
 def _slave_tuple(slave: Path, name: str) -> tuple[str, ...] | None:
     """A module-level tuple of strings of the slave, read without importing it."""
+    import ast
     tree = ast.parse(slave.read_text(encoding="utf-8"), filename=str(slave))
     for node in tree.body:
         target = node.targets[0] if isinstance(node, ast.Assign) else (
@@ -106,6 +102,7 @@ def _package_modules_of_slave(slave: Path) -> tuple[str, ...]:
 
 def _imports(path: Path) -> tuple[set[str], set[str]]:
     """(package modules, other top-level packages) that a module imports anywhere in it."""
+    import ast
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
     inner: set[str] = set()
     outer: set[str] = set()
@@ -184,6 +181,7 @@ def bundle_modules(slave: Path | None = None, package_dir: Path | None = None) -
 
 def _digest(slave: Path, package_dir: Path, modules: Iterable[str], model_text: str = "",
             extension: Path | None = None) -> str:
+    import hashlib
     h = hashlib.sha256(slave.read_bytes())
     h.update(model_text.encode())
     for name in modules:
@@ -210,6 +208,7 @@ def native_note(extension: Path) -> dict[str, Any]:
     """What the slave checks before it loads the bundled extension (its NATIVE_FILE): the
     file name (the Python tag is in its suffix), system, machine and the instruction sets
     of this CPU (setup.py compiles for it, -march=native), as Linux lists them."""
+    import platform
     flags: list[str] = []
     try:
         text = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
@@ -286,6 +285,7 @@ def fix_model_description(xml: bytes, variables: Iterable[Any]) -> bytes:
     FmuBuildError
         If a variable of the table is missing from the XML or uses a unit not in UNITS.
     """
+    from xml.etree import ElementTree as ET
     table = {v.name: v for v in variables}
     root = ET.fromstring(xml)
     model_variables = root.find("ModelVariables")
@@ -338,6 +338,7 @@ def fix_model_description(xml: bytes, variables: Iterable[Any]) -> bytes:
 
 def _rewrite_fmu(source: Path, target: Path, variables: Iterable[Any]) -> None:
     """Copy the FMU zip, compressed, with the fixed modelDescription.xml."""
+    import zipfile
     with zipfile.ZipFile(source) as fmu_in, \
             zipfile.ZipFile(target, "w", compression=zipfile.ZIP_DEFLATED) as fmu_out:
         for info in fmu_in.infolist():
@@ -375,6 +376,8 @@ def build_fmu(out_dir: Path, *, model: Any = None, parameters: Mapping[str, Any]
         pythonfmu missing, slave not found, a bundled module with a foreign import, or a bad
         parameter.
     """
+    import shutil
+    import tempfile
     try:
         from pythonfmu import FmuBuilder
     except ImportError:

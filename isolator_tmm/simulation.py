@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from types import ModuleType
 
@@ -560,8 +559,13 @@ class Simulation:
             states = np.empty((1 + n_samples,) + self.last.states.shape)
             states[0] = self.last.states
         bar = _progress_bar(n_steps, "simulate") if progress else None
-        pool = (ThreadPoolExecutor(1, thread_name_prefix="isolator-tmm-steps")
-                if sink is not None and self.backend == "c" else None)
+        pool = None
+        if sink is not None and self.backend == "c":
+            # imported here: concurrent.futures (and the logging it imports) would add to
+            # the start-up of every process
+            from concurrent.futures import ThreadPoolExecutor
+
+            pool = ThreadPoolExecutor(1, thread_name_prefix="isolator-tmm-steps")
         done = 0        # table rows handed to the sink
 
         def hand_over(upto: int) -> None:
