@@ -688,10 +688,12 @@ int tmm_run_steps(tmm_t *w, double *bodies, double *hinges, double *platform, do
         *w->scaled_steps += 1;
         pass(w, 0, 1, a0, a1, pose, force, rescale);
         for (int64_t it = 1; it < iterations; it++) pass(w, 1, 1, a0, a1, pose, force, 0);
-        int finite = 1;
-        for (int64_t i = 0; i < 6 * nh; i++) finite = finite && isfinite(w->hinge_u[6 * nh + i]);
-        for (int64_t i = 0; i < 6 * nb; i++) finite = finite && isfinite(w->body_u[6 * nb + i]);
-        if (!finite) { *done = step; return NON_FINITE; }
+        /* a NaN or infinity anywhere makes the sum non-finite (inf - inf is NaN): one
+         * test instead of one per value */
+        double sum = 0.0;
+        for (int64_t i = 0; i < 6 * nh; i++) sum += w->hinge_u[6 * nh + i];
+        for (int64_t i = 0; i < 6 * nb; i++) sum += w->body_u[6 * nb + i];
+        if (!isfinite(sum)) { *done = step; return NON_FINITE; }
         for (int64_t b = 0; b < nb; b++)
             newmark_end(bodies + 18 * b, w->body_u + 6 * (nb + b), w->body_b + 6 * b, w->body_h + 6 * b, a0, a1);
         for (int64_t h = 0; h < nh; h++)
