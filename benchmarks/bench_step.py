@@ -140,7 +140,10 @@ def us_per_step(backend: str, steps: int, repeat: int, transfer: str = "plain",
 
 
 def command(t_end: float, out: Path) -> list[str]:
-    script = shutil.which("isolator-tmm")
+    """The simulate command line: the console script of this Python's environment (as the
+    README runs it), else one on PATH, else ``python -m isolator_tmm``."""
+    beside = Path(sys.executable).with_name("isolator-tmm")
+    script = str(beside) if beside.exists() else shutil.which("isolator-tmm")
     head = [script] if script else [sys.executable, "-m", "isolator_tmm"]
     return [*head, "simulate", "--t-end", f"{t_end:g}", "--out", str(out)]
 

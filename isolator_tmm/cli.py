@@ -13,16 +13,15 @@ import json
 import math
 import os
 import sys
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
 from . import __version__
 from .description import PRESET_NAMES, preset_model
 from .excitation import paper_base_motion
-from .fmu_build import add_build_fmu_command
 from .io import CsvWriter, write_csv
 from .layout import output_names
 from .model import IsolatorModel, ModelError, load_model
@@ -673,6 +672,47 @@ def _check_output_path(option: str, path: Path) -> None:
         raise CliError(f"{option} {path}: folder '{folder}' does not exist")
     if path.is_dir():
         raise CliError(f"{option} {path}: is a folder, expected a file name")
+
+
+# ------------------------------------------------------------------ build-fmu
+# (here, not in fmu_build, so that every other command starts without importing it)
+def add_build_fmu_command(subparsers: Any, parents: Iterable[argparse.ArgumentParser] = ()
+                          ) -> argparse.ArgumentParser:
+    """Add ``build-fmu [--out DIR] [--model M | --config FILE]`` to the subcommands of the
+    isolator-tmm parser; parents: the parsers of the model options (cli's)."""
+    parser = subparsers.add_parser(
+        "build-fmu", parents=list(parents),
+        help="build Isolator3UPU.fmu (or the FMU of --model/--config), an FMI 2.0 "
+             "co-simulation FMU",
+        description="Build the FMI 2.0 co-simulation FMU (pythonfmu) of the model with the "
+                    "isolator_tmm solver inside: Isolator3UPU.fmu, IsolatorHexapod.fmu "
+                    "(--model hexapod) or Isolator<Name>.fmu for a --config layout of that "
+                    "name. A host needs Python 3.11+ with numpy and scipy, and runs the "
+                    "compiled solver where it has numba too; see README.md, 'Using the FMU'.")
+    parser.add_argument("--out", metavar="DIR", type=Path, default=Path("."),
+                        help="folder to write the FMU to (default: .)")
+    parser.set_defaults(handler=run_build_fmu)
+    return parser
+
+
+def run_build_fmu(args: argparse.Namespace) -> int:
+    """The build-fmu command: refuses a missing folder (status 2), a failed build is 1."""
+    from .fmu_build import FmuBuildError, build_fmu, fmu_file_name
+
+    out = Path(args.out)
+    if not out.is_dir():
+        raise CliError(f"--out {out}: folder does not exist")
+    has_model_options = hasattr(args, "config") and hasattr(args, "model")
+    model = model_from_args(args) if has_model_options else None
+    try:
+        path = build_fmu(out, model=model)
+    except FmuBuildError as exc:
+        raise CliError(f"cannot build the FMU: {exc}", EXIT_SOLVER) from None
+    except OSError as exc:
+        raise CliError(f"cannot write '{out / fmu_file_name(model)}': "
+                       f"{exc.strerror or exc}", EXIT_SOLVER) from None
+    print(f"wrote {path}")
+    return 0
 
 
 def _write(path: Path, write: Callable[[], None]) -> None:

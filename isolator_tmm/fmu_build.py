@@ -17,8 +17,7 @@ without it.
 from __future__ import annotations
 
 # ast, hashlib, platform, shutil, tempfile, zipfile and ElementTree are imported where
-# used: the command line imports this module for its build-fmu options on every command
-import argparse
+# used: importing this module stays cheap for the tools that only read its constants
 import importlib.machinery
 import importlib.util
 import json
@@ -528,40 +527,3 @@ def expand_variables_markdown(text: str, legs: int) -> list[tuple[str, ...]]:
 
 
 # ------------------------------------------------------------------------- command line
-def add_build_fmu_command(subparsers: Any, parents: Iterable[argparse.ArgumentParser] = ()
-                          ) -> argparse.ArgumentParser:
-    """Add ``build-fmu [--out DIR] [--model M | --config FILE]`` to the subcommands of the
-    isolator-tmm parser; parents: the parsers of the model options (cli's)."""
-    parser = subparsers.add_parser(
-        "build-fmu", parents=list(parents),
-        help="build Isolator3UPU.fmu (or the FMU of --model/--config), an FMI 2.0 "
-             "co-simulation FMU",
-        description="Build the FMI 2.0 co-simulation FMU (pythonfmu) of the model with the "
-                    "isolator_tmm solver inside: Isolator3UPU.fmu, IsolatorHexapod.fmu "
-                    "(--model hexapod) or Isolator<Name>.fmu for a --config layout of that "
-                    "name. A host needs Python 3.11+ with numpy and scipy, and runs the "
-                    "compiled solver where it has numba too; see README.md, 'Using the FMU'.")
-    parser.add_argument("--out", metavar="DIR", type=Path, default=Path("."),
-                        help="folder to write the FMU to (default: .)")
-    parser.set_defaults(handler=run_build_fmu)
-    return parser
-
-
-def run_build_fmu(args: argparse.Namespace) -> int:
-    """The build-fmu command: refuses a missing folder (status 2), a failed build is 1."""
-    from .cli import EXIT_SOLVER, CliError, model_from_args
-
-    out = Path(args.out)
-    if not out.is_dir():
-        raise CliError(f"--out {out}: folder does not exist")
-    has_model_options = hasattr(args, "config") and hasattr(args, "model")
-    model = model_from_args(args) if has_model_options else None
-    try:
-        path = build_fmu(out, model=model)
-    except FmuBuildError as exc:
-        raise CliError(f"cannot build the FMU: {exc}", EXIT_SOLVER) from None
-    except OSError as exc:
-        raise CliError(f"cannot write '{out / fmu_file_name(model)}': "
-                       f"{exc.strerror or exc}", EXIT_SOLVER) from None
-    print(f"wrote {path}")
-    return 0

@@ -539,8 +539,9 @@ class Simulation:
                     sink: SampleSink | None = None) -> SimulationResult:
         """Simulation.run on the compiled kernel: chunks of RUN_CHUNK steps per call.
 
-        With a sink on the C backend, each chunk's steps run in a helper thread while the
-        sink takes the samples of the chunk before (the kernel does not hold the GIL).
+        On the C backend, with a sink or more than one chunk, each chunk's steps run in a
+        helper thread while this one hands the chunk before's samples to the sink and makes
+        the next chunk's base poses and forces (the kernel does not hold the GIL).
         """
         # the times the numpy path reaches by adding dt step after step (cumsum adds in
         # order, so they are the same floating-point numbers)
@@ -560,7 +561,7 @@ class Simulation:
             states[0] = self.last.states
         bar = _progress_bar(n_steps, "simulate") if progress else None
         pool = None
-        if sink is not None and self.backend == "c":
+        if self.backend == "c" and (sink is not None or n_steps > RUN_CHUNK):
             # imported here: concurrent.futures (and the logging it imports) would add to
             # the start-up of every process
             from concurrent.futures import ThreadPoolExecutor
@@ -574,25 +575,34 @@ class Simulation:
                 sink(sample_times[done:upto], table[done:upto])
                 done = upto
 
+        def inputs(start: int) -> tuple:
+            """_kernel_steps's arguments for the chunk from step ``start``."""
+            t = times[start + 1:min(start + RUN_CHUNK, n_steps) + 1]
+            return (self.coefficients, t, _base_poses(self.base, t), self._forces_at(t),
+                    rows[start:start + len(t)], table[1:],
+                    None if states is None else states[1:])
+
         try:
-            for start in range(0, n_steps, RUN_CHUNK):
-                stop = min(start + RUN_CHUNK, n_steps)
-                t = times[start + 1:stop + 1]
-                chunk = (self.coefficients, t, _base_poses(self.base, t), self._forces_at(t),
-                         rows[start:stop], table[1:],
-                         None if states is None else states[1:])
+            starts = range(0, n_steps, RUN_CHUNK)
+            chunk = inputs(0) if n_steps > 0 else None
+            for start in starts:
                 ready = 1 + int(sampled_before[start])   # table rows of the steps before
+                later = start + RUN_CHUNK
                 if pool is None:
                     hand_over(ready)
                     self._kernel_steps(*chunk)
+                    chunk = inputs(later) if later < n_steps else None
                 else:
+                    # the samples before and the next chunk's inputs are made while the
+                    # chunk steps; an error in them is raised once the chunk is done
                     future = pool.submit(self._kernel_steps, *chunk)
                     try:
                         hand_over(ready)
+                        chunk = inputs(later) if later < n_steps else None
                     finally:
                         future.result()
                 if bar is not None:
-                    bar.update(stop - start)
+                    bar.update(min(later, n_steps) - start)
             hand_over(len(table))
         finally:
             if pool is not None:

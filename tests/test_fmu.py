@@ -45,18 +45,17 @@ from fmpy.fmi2 import (  # noqa: E402
 )
 from fmpy.validation import validate_fmu  # noqa: E402
 
+from isolator_tmm.cli import add_build_fmu_command, run_build_fmu  # noqa: E402
 from isolator_tmm.excitation import BaseMotion, paper_base_motion  # noqa: E402
 from isolator_tmm.fmu_build import (  # noqa: E402
     FMU_FILE,
     NATIVE_FILE,
     UNITS,
     FmuBuildError,
-    add_build_fmu_command,
     build_fmu,
     bundle_modules,
     default_slave_source,
     extension_file,
-    run_build_fmu,
 )
 from isolator_tmm.layout import output_names  # noqa: E402
 from isolator_tmm.model import IsolatorModel  # noqa: E402
