@@ -15,6 +15,7 @@ takes the model and transfer.
 from __future__ import annotations
 
 import importlib
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import ModuleType
@@ -594,8 +595,13 @@ class Simulation:
                     chunk = inputs(later) if later < n_steps else None
                 else:
                     # the samples before and the next chunk's inputs are made while the
-                    # chunk steps; an error in them is raised once the chunk is done
-                    future = pool.submit(self._kernel_steps, *chunk)
+                    # chunk steps; an error in them is raised once the chunk is done.
+                    # They wait until the helper holds the GIL and is on its way into the
+                    # kernel (which releases it): else this thread's Python would hold the
+                    # GIL first and the kernel would start only after it
+                    started = threading.Event()
+                    future = pool.submit(_signal_then, started, self._kernel_steps, *chunk)
+                    started.wait()
                     try:
                         hand_over(ready)
                         chunk = inputs(later) if later < n_steps else None
@@ -657,6 +663,13 @@ class Simulation:
                                   f"diverged (try a smaller dt or more iterations)")
         if status == kernel.LEFT_WORKSPACE:
             raise SimulationError(f"the platform left the workspace at t = {self.time:.6g} s")
+
+
+def _signal_then(event: threading.Event, function: Callable[..., None], *args: object) -> None:
+    """Set event, then call function(*args): for a helper thread whose start the caller
+    waits for."""
+    event.set()
+    function(*args)
 
 
 def _base_poses(base: BaseMotion, times: Array) -> Array:
