@@ -211,7 +211,8 @@ static void hinge(const v8 *zin, v8 *zout, v8 *ymap, d9 frame, d3 s_t, d3 s_r, d
     double a22 = gm[6] * fr[6] + gm[7] * fr[7] + gm[8] * fr[8];
     d3 th_out = {{atan2(a21, a22), -asin(a20), atan2(a10, a00)}};
     double sy = -a20, cy = sqrt(1.0 - a20 * a20);
-    double rho = hypot(a00, a10);
+    /* entries of a rotation matrix: no overflow to guard against, so no libm hypot */
+    double rho = sqrt(a00 * a00 + a10 * a10);
     double cz = a00 / rho, sz = a10 / rho;
     double icy = 1.0 / cy;
     d9 h_out_inv = {{cz * icy, sz * icy, 0.0, -sz, cz, 0.0, cz * sy * icy, sz * sy * icy, 1.0}};
