@@ -20,11 +20,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .assembly import AssemblyData, Estimate, History, PassResult
-from .kernel_data import (
+from .kernel_data import (  # noqa: F401  (the status codes: re-exported, as kernel.py does)
     LEFT_WORKSPACE,
     NON_FINITE,
     NOT_CONVERGED,
     OK,
+    KernelBase,
     KernelModel,
     kernel_model,
     result,
@@ -105,11 +106,9 @@ def _pointer(a: np.ndarray, dtype: type, name: str) -> int:
     return a.ctypes.data
 
 
-class Kernel:
+class Kernel(KernelBase):
     """The C solver bound to one layout: its constants and work arrays; the interface of
     kernel.Kernel (plain transfer, uncoupled hinge laws)."""
-
-    OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED = OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED
 
     def __init__(self, data: AssemblyData) -> None:
         if not data.all_diagonal:
@@ -149,11 +148,6 @@ class Kernel:
                                  float(tolerance), int(max_passes))
         return status, result(self.ws)
 
-    def load(self, last: PassResult) -> None:
-        """Take ``last.states`` as the linearisation point of the next step."""
-        valid = ~np.isnan(self.ws.states[0])
-        self.ws.states[0][valid] = np.asarray(last.states)[valid]
-
     def run(self, body: Array, hinge: Array, platform: Array, dt: float, beta: float,
             gamma: float, iterations: int, poses: Array, forces: Array, sample: IntArray,
             samples: Array, sample_states: Array, workspace_limit: float) -> tuple[int, int]:
@@ -172,13 +166,6 @@ class Kernel:
             ctypes.byref(self._done))
         return status, self._done.value
 
-    def outputs(self) -> Array:
-        """The MODEL.md outputs of the last step run."""
-        return self.ws.outputs.copy()
-
-    def result(self) -> PassResult:
-        """The last accepted pass (copies)."""
-        return result(self.ws)
 
 
 def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: float,

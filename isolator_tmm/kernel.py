@@ -46,6 +46,7 @@ from .kernel_data import (  # noqa: F401  (re-exported: the kernel's public name
     OK,
     PLAIN,
     RICCATI,
+    KernelBase,
     KernelModel,
     kernel_model,
     result,
@@ -1111,15 +1112,13 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
     return result(ws, 1)
 
 
-class Kernel:
+class Kernel(KernelBase):
     """The compiled solver bound to one layout: its constants and work arrays.
 
     ``riccati``: every pass, of the time steps and of the statics, solves the boundary
     problem by the Riccati sweep (``transfer="riccati"`` of simulation.Simulation)
     instead of the product of the branch maps.
     """
-
-    OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED = OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED
 
     def __init__(self, data: AssemblyData, riccati: bool = False) -> None:
         self.data = data
@@ -1134,11 +1133,6 @@ class Kernel:
                          np.asarray(actuator_forces, dtype=np.float64), tolerance, max_passes)
         return status, result(self.ws)
 
-    def load(self, last: PassResult) -> None:
-        """Take ``last.states`` as the linearisation point of the next step."""
-        valid = ~np.isnan(self.ws.states[0])
-        self.ws.states[0][valid] = np.asarray(last.states)[valid]
-
     def run(self, body: Array, hinge: Array, platform: Array, dt: float, beta: float,
             gamma: float, iterations: int, poses: Array, forces: Array, sample: IntArray,
             samples: Array, sample_states: Array, workspace_limit: float) -> tuple[int, int]:
@@ -1146,12 +1140,3 @@ class Kernel:
         return _run_steps(self.model, self.ws, body, hinge, platform, dt, beta, gamma,
                           iterations, poses, forces, sample, samples, sample_states,
                           workspace_limit)
-
-    def outputs(self) -> Array:
-        """The MODEL.md outputs of the last step run."""
-        return self.ws.outputs.copy()
-
-    def result(self) -> PassResult:
-        """The last accepted pass (copies)."""
-        return result(self.ws)
-

@@ -94,3 +94,24 @@ def result(ws: Any, buffer: int = 0) -> PassResult:
     return PassResult(ws.body_u[buffer].copy(), ws.hinge_u[buffer].copy(),
                       ws.platform_u[buffer].copy(), ws.loads[buffer].copy(),
                       ws.states[buffer].copy(), float("nan"))
+
+
+class KernelBase:
+    """What the compiled kernels' Kernel classes (kernel.py, ckernel.py) share: the status
+    codes, and the result buffers of their work arrays ``ws`` read and loaded."""
+
+    OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED = OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED
+    ws: Any
+
+    def load(self, last: PassResult) -> None:
+        """Take ``last.states`` as the linearisation point of the next step."""
+        valid = ~np.isnan(self.ws.states[0])
+        self.ws.states[0][valid] = np.asarray(last.states)[valid]
+
+    def outputs(self) -> Array:
+        """The MODEL.md outputs of the last step run."""
+        return self.ws.outputs.copy()
+
+    def result(self) -> PassResult:
+        """The last accepted pass (copies)."""
+        return result(self.ws)
