@@ -28,7 +28,9 @@ from .kernel_data import (  # noqa: F401  (the status codes: re-exported, as ker
     KernelBase,
     KernelModel,
     kernel_model,
+    load_estimate,
     result,
+    state_buffers,
 )
 
 Array = NDArray[np.float64]
@@ -84,10 +86,7 @@ def workspace(data: AssemblyData) -> SimpleNamespace:
     n, points = data.n_branches, data.max_points
     nh, nb = len(data.hinge_frames), len(data.body_mass)
     size = 6 * n
-    states = np.full((2, n, points, 13), np.nan)
-    for j, p in enumerate(data.branch_points):
-        states[:, j, :p] = 0.0
-        states[:, j, :p, 12] = 1.0
+    states = state_buffers(data)
     z = np.zeros
     return SimpleNamespace(
         z=z((n, points, 12, LANES)), y=z((nh, 6, LANES)), rc=z((nb, 3, LANES)), comp=z((nh, 6)),
@@ -173,16 +172,7 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
     """assembly.run_pass in C: one pass about ``est`` (for checks; allocates)."""
     k = Kernel(data)
     ws = k.ws
-    ws.states[0][...] = np.where(np.isnan(ws.states[0]), np.nan, est.states)
-    ws.body_u[1][:, 3:] = est.body_theta
-    ws.hinge_u[1][:, :3] = est.hinge_d
-    ws.hinge_u[1][:, 3:] = est.hinge_phi
-    ws.platform_u[1][3:] = est.platform_theta
-    ws.body_b[...] = hist.body_b
-    ws.body_h[...] = hist.body_h
-    ws.hinge_h[...] = hist.hinge_h
-    ws.platform_b[...] = hist.platform_b
-    ws.platform_h[...] = hist.platform_h
+    load_estimate(ws, est, hist)
     pose = np.ascontiguousarray(base_pose, dtype=np.float64)
     forces = np.ascontiguousarray(actuator_forces, dtype=np.float64)
     _LIB.tmm_pass(k._ref, float(a0), float(a1), pose.ctypes.data, forces.ctypes.data)

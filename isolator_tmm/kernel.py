@@ -49,7 +49,9 @@ from .kernel_data import (  # noqa: F401  (re-exported: the kernel's public name
     KernelBase,
     KernelModel,
     kernel_model,
+    load_estimate,
     result,
+    state_buffers,
 )
 
 Array = NDArray[np.float64]
@@ -109,10 +111,7 @@ def workspace(data: AssemblyData) -> Workspace:
     n, points = data.n_branches, data.max_points
     nh, nb = len(data.hinge_frames), len(data.body_mass)
     size = 6 * n
-    states = np.full((2, n, points, 13), np.nan)
-    for j, p in enumerate(data.branch_points):
-        states[:, j, :p] = 0.0
-        states[:, j, :p, 12] = 1.0
+    states = state_buffers(data)
     return Workspace(
         np.zeros((n, points, NCOL, 12)), np.zeros((nh, NCOL, 6)), np.zeros((nb, NCOL, 3)),
         np.zeros((nh, 6)), np.zeros((size, size)), np.zeros((size, size)), np.zeros(size),
@@ -1097,16 +1096,7 @@ def run_pass(data: AssemblyData, est: Estimate, hist: History, a0: float, a1: fl
     """assembly.run_pass, compiled: one pass about ``est`` (for checks; allocates); with
     ``riccati``, riccati.run_pass_riccati."""
     mdl, ws = kernel_model(data, riccati), workspace(data)
-    ws.states[0][...] = np.where(np.isnan(ws.states[0]), np.nan, est.states)
-    ws.body_u[1][:, 3:] = est.body_theta
-    ws.hinge_u[1][:, :3] = est.hinge_d
-    ws.hinge_u[1][:, 3:] = est.hinge_phi
-    ws.platform_u[1][3:] = est.platform_theta
-    ws.body_b[...] = hist.body_b
-    ws.body_h[...] = hist.body_h
-    ws.hinge_h[...] = hist.hinge_h
-    ws.platform_b[...] = hist.platform_b
-    ws.platform_h[...] = hist.platform_h
+    load_estimate(ws, est, hist)
     _pass_entry(mdl, ws, float(a0), float(a1), np.asarray(base_pose, dtype=np.float64),
                 np.asarray(actuator_forces, dtype=np.float64))
     return result(ws, 1)

@@ -11,7 +11,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .assembly import AssemblyData, PassResult
+from .assembly import AssemblyData, Estimate, History, PassResult
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -94,6 +94,31 @@ def result(ws: Any, buffer: int = 0) -> PassResult:
     return PassResult(ws.body_u[buffer].copy(), ws.hinge_u[buffer].copy(),
                       ws.platform_u[buffer].copy(), ws.loads[buffer].copy(),
                       ws.states[buffer].copy(), float("nan"))
+
+
+def state_buffers(data: AssemblyData) -> Array:
+    """The two result buffers of the state vectors, (2, n, points, 13): zero with the
+    trailing 1 of z, NaN past a short branch's top."""
+    states = np.full((2, data.n_branches, data.max_points, 13), np.nan)
+    for j, p in enumerate(data.branch_points):
+        states[:, j, :p] = 0.0
+        states[:, j, :p, 12] = 1.0
+    return states
+
+
+def load_estimate(ws: Any, est: Estimate, hist: History) -> None:
+    """Put an assembly.run_pass estimate and history into a kernel's work arrays: states in
+    buffer 0, angles and deformations in buffer 1 (where a pass reads them)."""
+    ws.states[0][...] = np.where(np.isnan(ws.states[0]), np.nan, est.states)
+    ws.body_u[1][:, 3:] = est.body_theta
+    ws.hinge_u[1][:, :3] = est.hinge_d
+    ws.hinge_u[1][:, 3:] = est.hinge_phi
+    ws.platform_u[1][3:] = est.platform_theta
+    ws.body_b[...] = hist.body_b
+    ws.body_h[...] = hist.body_h
+    ws.hinge_h[...] = hist.hinge_h
+    ws.platform_b[...] = hist.platform_b
+    ws.platform_h[...] = hist.platform_h
 
 
 class KernelBase:
