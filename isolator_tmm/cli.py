@@ -687,8 +687,9 @@ def add_build_fmu_command(subparsers: Any, parents: Iterable[argparse.ArgumentPa
         description="Build the FMI 2.0 co-simulation FMU (pythonfmu) of the model with the "
                     "isolator_tmm solver inside: Isolator3UPU.fmu, IsolatorHexapod.fmu "
                     "(--model hexapod) or Isolator<Name>.fmu for a --config layout of that "
-                    "name. A host needs Python 3.11+ with numpy and scipy, and runs the "
-                    "compiled solver where it has numba too; see README.md, 'Using the FMU'.")
+                    "name. A host needs Python 3.11+ with numpy and scipy; it runs the C "
+                    "kernel the FMU carries where its CPU can, else numba's where numba "
+                    "imports; see README.md, 'Using the FMU'.")
     parser.add_argument("--out", metavar="DIR", type=Path, default=Path("."),
                         help="folder to write the FMU to (default: .)")
     parser.set_defaults(handler=run_build_fmu)

@@ -88,7 +88,6 @@ class CsvWriter:
 
     def __init__(self, path: Path | str, names: Sequence[str]) -> None:
         self.path = Path(path)
-        self.names = list(names)
         self._parts = [csv_header(names)]
 
     def add(self, times: ArrayLike, outputs: ArrayLike) -> None:

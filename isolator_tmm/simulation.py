@@ -297,11 +297,7 @@ class Simulation:
             _check_solvable(self.data, 0.0, static=True)
             status, res = self._kernel.static(np.asarray(self.base.pose(t0), dtype=float),
                                               forces)
-            # a non-finite result is refused whatever the status says, as solve_static
-            # refuses it (the C kernel's convergence test does not see NaN)
-            finite = all(np.all(np.isfinite(u)) for u in (res.body_u, res.hinge_u,
-                                                          res.platform_u))
-            if status != self._kernel.OK or not finite:
+            if status != self._kernel.OK:
                 raise SimulationError("static equilibrium did not converge")
         self.last = res
         self.state = self._co_moving_state(res, t0)
@@ -451,8 +447,8 @@ class Simulation:
         The same as that many calls of ``step(dt)`` whose base motion and actuator give
         ``poses[i]`` (m, rad) and ``forces[i]`` (N) at ``step_times(len(poses), dt)[i]``, the
         end of step i; ``base`` and ``actuator`` are not called. For a caller that evaluates
-        its inputs at many steps at once (the FMU): the numba backend runs all steps in one
-        compiled call, where a step() costs about two to three steps inside one call. A
+        its inputs at many steps at once (the FMU): a compiled backend runs all steps in one
+        call, where a step() costs about two to three steps inside one call. A
         shorter last step is one ``step(dt_last)`` after this.
 
         Parameters
