@@ -98,10 +98,14 @@ def workspace(data: AssemblyData) -> SimpleNamespace:
         scaled_steps=np.zeros(1, dtype=np.int64))
 
 
-def _pointer(a: np.ndarray, dtype: type, name: str) -> int:
-    """The data address of a C-contiguous array of dtype (checked: C reads it raw)."""
-    if a.dtype != dtype or not a.flags.c_contiguous:
-        raise ValueError(f"{name}: need a C-contiguous {np.dtype(dtype).name} array")
+def array_address(a: np.ndarray, dtype: type, name: str,
+                  shape: tuple[int, ...] | None = None) -> int:
+    """The data address of a C-contiguous array of dtype (and shape, if given), checked:
+    C reads it raw."""
+    if a.dtype != dtype or not a.flags.c_contiguous or (shape is not None and a.shape != shape):
+        need = "" if shape is None else f" of shape {shape}"
+        raise ValueError(f"{name}: need a C-contiguous {np.dtype(dtype).name} array{need}, "
+                         f"got {a.dtype} {a.shape}")
     return a.ctypes.data
 
 
@@ -123,11 +127,11 @@ class Kernel(KernelBase):
             setattr(st, name, value)
         for name in _MODEL:
             a = getattr(m, name)
-            setattr(st, name, _pointer(a, a.dtype.type, name))
+            setattr(st, name, array_address(a, a.dtype.type, name))
         st.platform_mass = m.platform_mass
         for name in _WORK:
-            setattr(st, name, _pointer(getattr(self.ws, name), np.float64, name))
-        st.scaled_steps = _pointer(self.ws.scaled_steps, np.int64, "scaled_steps")
+            setattr(st, name, array_address(getattr(self.ws, name), np.float64, name))
+        st.scaled_steps = array_address(self.ws.scaled_steps, np.int64, "scaled_steps")
         self._struct = st          # the arrays it points into live in self.model, self.ws
         self._ref = ctypes.byref(st)
         self._done = ctypes.c_int64(0)
@@ -155,13 +159,13 @@ class Kernel(KernelBase):
         if forces.shape[0] != n_steps or sample.shape[0] != n_steps:
             raise ValueError("poses, forces and sample need one row per step")
         f64 = np.float64
-        states = _pointer(sample_states, f64, "sample_states") if len(sample_states) else None
+        states = array_address(sample_states, f64, "sample_states") if len(sample_states) else None
         status = _LIB.tmm_run_steps(
-            self._ref, _pointer(body, f64, "body"), _pointer(hinge, f64, "hinge"),
-            _pointer(platform, f64, "platform"), dt, beta, gamma, iterations, n_steps,
-            _pointer(poses, f64, "poses"), _pointer(forces, f64, "forces"),
-            forces.shape[1] if forces.ndim == 2 else 0, _pointer(sample, np.int64, "sample"),
-            _pointer(samples, f64, "samples"), states, workspace_limit,
+            self._ref, array_address(body, f64, "body"), array_address(hinge, f64, "hinge"),
+            array_address(platform, f64, "platform"), dt, beta, gamma, iterations, n_steps,
+            array_address(poses, f64, "poses"), array_address(forces, f64, "forces"),
+            forces.shape[1] if forces.ndim == 2 else 0, array_address(sample, np.int64, "sample"),
+            array_address(samples, f64, "samples"), states, workspace_limit,
             ctypes.byref(self._done))
         return status, self._done.value
 

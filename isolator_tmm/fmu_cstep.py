@@ -24,7 +24,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .ckernel import _LIB, Kernel
+from .ckernel import _LIB, Kernel, array_address
 
 Array = NDArray[np.float64]
 
@@ -45,14 +45,6 @@ class _Comm(ctypes.Structure):
 _COMM_STEP = _LIB.tmm_comm_step   # AttributeError: an extension without fmu_cstep.c
 _COMM_STEP.argtypes = [_p]
 _COMM_STEP.restype = ctypes.c_int
-
-
-def _address(a: np.ndarray, dtype: type, shape: tuple[int, ...], name: str) -> int:
-    """The data address of a C-contiguous array of dtype and shape (C reads it raw)."""
-    if a.dtype != dtype or not a.flags.c_contiguous or a.shape != shape:
-        raise ValueError(f"{name}: need a C-contiguous {np.dtype(dtype).name} array of "
-                         f"shape {shape}, got {a.dtype} {a.shape}")
-    return a.ctypes.data
 
 
 class CommStep:
@@ -88,22 +80,22 @@ class CommStep:
                         out)   # alive as long as the struct points into them
         st = _Comm()
         st.w = kernel.address
-        st.bodies = _address(body, f64, body.shape, "body")
-        st.hinges = _address(hinge, f64, hinge.shape, "hinge")
-        st.platform = _address(platform, f64, (3, 6), "platform")
+        st.bodies = array_address(body, f64, "body", body.shape)
+        st.hinges = array_address(hinge, f64, "hinge", hinge.shape)
+        st.platform = array_address(platform, f64, "platform", (3, 6))
         st.dt, st.beta, st.gamma = float(dt), float(beta), float(gamma)
         st.iterations, st.k, st.n_base, st.n_forces = int(iterations), k, 6, n
         st.n_out = n_out
         st.workspace_limit = float(workspace_limit)
         st.received = ctypes.addressof(self._received)
-        st.base = _address(base, f64, (5, 6), "base")
-        st.forces = _address(forces, f64, (5, n), "forces")
-        st.base_coef = _address(base_coef, f64, (k + 1, 4), "base_coef")
-        st.force_coef = _address(force_coef, f64, (k + 1, 4), "force_coef")
-        st.poses = _address(self.poses, f64, (k, 6), "poses")
-        st.force_values = _address(self.force_values, f64, (k, n), "force_values")
-        st.sample = _address(self.sample, np.int64, (k,), "sample")
-        st.out = _address(out, f64, (n_out + 12,), "out")
+        st.base = array_address(base, f64, "base", (5, 6))
+        st.forces = array_address(forces, f64, "forces", (5, n))
+        st.base_coef = array_address(base_coef, f64, "base_coef", (k + 1, 4))
+        st.force_coef = array_address(force_coef, f64, "force_coef", (k + 1, 4))
+        st.poses = array_address(self.poses, f64, "poses", (k, 6))
+        st.force_values = array_address(self.force_values, f64, "force_values", (k, n))
+        st.sample = array_address(self.sample, np.int64, "sample", (k,))
+        st.out = array_address(out, f64, "out", (n_out + 12,))
         if body.shape != (len(kernel.ws.body_b), 3, 6) or \
                 hinge.shape != (len(kernel.ws.hinge_b), 3, 6):
             raise ValueError(f"body {body.shape}, hinge {hinge.shape}: not the kernel's "
