@@ -330,14 +330,12 @@ def default_pool(model: IsolatorModel | None = None) -> str:
     else "processes" (numba's kernel and the numpy path hold it)."""
     from .assembly import assembly_data
     from .layout import build_layout
-    from .simulation import default_backend
+    from .simulation import backend_for
 
     model = IsolatorModel() if model is None else model
-    if default_backend("plain") != "c":
-        return "processes"
     # a case cannot change the layout (SECTIONS has no [layout]), so neither which hinge
     # laws are coupled: the base model decides the backend of every case
-    return "threads" if assembly_data(build_layout(model)).all_diagonal else "processes"
+    return "threads" if backend_for(assembly_data(build_layout(model))) == "c" else "processes"
 
 
 def chunks(n_cases: int, workers: int, chunk_size: int | None = None) -> list[range]:

@@ -87,6 +87,13 @@ def default_backend(transfer: str = "plain") -> str:
     return "numba" if _load_kernel() is not None else "numpy"
 
 
+def backend_for(data: AssemblyData, transfer: str = "plain") -> str:
+    """The backend a Simulation of data takes by default: default_backend(transfer) where
+    every hinge law is uncoupled (the compiled kernels take diagonal laws only), else
+    "numpy"."""
+    return default_backend(transfer) if data.all_diagonal else "numpy"
+
+
 @dataclass
 class SimulationResult:
     """Output samples of a run.
@@ -251,8 +258,7 @@ class Simulation:
             actuator = constant_forces(self._constant_forces)
         self.actuator = actuator
         if backend is None:
-            # the compiled kernel takes uncoupled hinge laws only
-            backend = default_backend(transfer) if self.data.all_diagonal else "numpy"
+            backend = backend_for(self.data, transfer)
         self.backend = backend
         if self.backend not in BACKENDS:
             raise ValueError(f"backend = {backend!r}: must be one of {', '.join(BACKENDS)}")
