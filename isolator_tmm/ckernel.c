@@ -451,43 +451,45 @@ static void solve_boundary(tmm_t *w, int equilibrate) {
                 }
         }
     }
+    /* the augmented system [R A C | R b], rows padded to nv vectors of 8 lanes so that
+     * every row operation is whole vectors; same per-entry arithmetic as entry by entry */
+    int64_t nv = size / 8 + 1, stride = 8 * nv;
     for (int64_t i = 0; i < size; i++) {
-        x[i] = rows[i] * w->rhs[i];
-        double *row = s + i * size, ri = rows[i];
+        double *row = s + i * stride, ri = rows[i];
         const double *src = a + i * size;
         for (int64_t k = 0; k < size; k++) row[k] = ri * src[k] * cols[k];
+        row[size] = ri * w->rhs[i];
+        for (int64_t k = size + 1; k < stride; k++) row[k] = 0.0;
     }
     for (int64_t k = 0; k < size; k++) {
         int64_t p = k;
-        double big = fabs(s[k * size + k]);
+        double big = fabs(s[k * stride + k]);
         for (int64_t i = k + 1; i < size; i++) {
-            double v = fabs(s[i * size + k]);
+            double v = fabs(s[i * stride + k]);
             if (v > big) { p = i; big = v; }
         }
+        int64_t c0 = k / 8;   /* chunks before it are left of the diagonal: never read again */
+        v8 *pr = (v8 *)(s + k * stride);
         if (p != k) {
-            for (int64_t m = k; m < size; m++) {
-                double tmp = s[k * size + m];
-                s[k * size + m] = s[p * size + m];
-                s[p * size + m] = tmp;
-            }
-            double tmp = x[k]; x[k] = x[p]; x[p] = tmp;
+            v8 *qr = (v8 *)(s + p * stride);
+            for (int64_t c = c0; c < nv; c++) { v8 t = pr[c]; pr[c] = qr[c]; qr[c] = t; }
         }
-        const double *pivot_row = s + k * size;
-        double inv = 1.0 / pivot_row[k], x_k = x[k];
+        double inv = 1.0 / s[k * stride + k];
+        r[k] = inv;
         for (int64_t i = k + 1; i < size; i++) {
-            double *row = s + i * size;
-            double f = row[k] * inv;
-            if (f != 0.0) {   /* the compatibility rows are zero in other branches' columns */
-                for (int64_t m = k + 1; m < size; m++) row[m] -= f * pivot_row[m];
-                x[i] -= f * x_k;
-            }
+            v8 *row = (v8 *)(s + i * stride);
+            double f = s[i * stride + k] * inv;
+            if (f != 0.0)   /* the compatibility rows are zero in other branches' columns */
+                for (int64_t c = c0; c < nv; c++) row[c] -= f * pr[c];
         }
     }
     for (int64_t i = size - 1; i >= 0; i--) {
-        const double *row = s + i * size;
+        const double *row = s + i * stride;
         double acc = 0.0;
-        for (int64_t m = i + 1; m < size; m++) acc += row[m] * x[m];
-        x[i] = (x[i] - acc) / row[i];
+        /* from the right: the term of x[i + 1], just computed, comes last, so the rows'
+         * chains overlap */
+        for (int64_t m = size - 1; m > i; m--) acc += row[m] * x[m];
+        x[i] = (row[size] - acc) * r[i];
     }
     for (int64_t i = 0; i < size; i++) x[i] *= cols[i];
 }
