@@ -461,13 +461,16 @@ static void solve_boundary(tmm_t *w, int equilibrate) {
         row[size] = ri * w->rhs[i];
         for (int64_t k = size + 1; k < stride; k++) row[k] = 0.0;
     }
+    /* partial pivoting; the next column's pivot is looked for while the rows are
+     * updated, which overlaps the search with the updates (the same pivots: the first
+     * of the largest) */
+    int64_t p = 0;
+    double big = -1.0;
+    for (int64_t i = 0; i < size; i++) {
+        double v = fabs(s[i * stride]);
+        if (v > big) { p = i; big = v; }
+    }
     for (int64_t k = 0; k < size; k++) {
-        int64_t p = k;
-        double big = fabs(s[k * stride + k]);
-        for (int64_t i = k + 1; i < size; i++) {
-            double v = fabs(s[i * stride + k]);
-            if (v > big) { p = i; big = v; }
-        }
         int64_t c0 = k / 8;   /* chunks before it are left of the diagonal: never read again */
         v8 *pr = (v8 *)(s + k * stride);
         if (p != k) {
@@ -476,11 +479,15 @@ static void solve_boundary(tmm_t *w, int equilibrate) {
         }
         double inv = 1.0 / s[k * stride + k];
         r[k] = inv;
+        p = k + 1;
+        big = -1.0;
         for (int64_t i = k + 1; i < size; i++) {
             v8 *row = (v8 *)(s + i * stride);
             double f = s[i * stride + k] * inv;
             if (f != 0.0)   /* the compatibility rows are zero in other branches' columns */
                 for (int64_t c = c0; c < nv; c++) row[c] -= f * pr[c];
+            double v = fabs(s[i * stride + k + 1]);
+            if (v > big) { p = i; big = v; }
         }
     }
     for (int64_t i = size - 1; i >= 0; i--) {
