@@ -27,13 +27,14 @@ def main(paths: list[str]) -> None:
     for name in ("3upu", "hexapod"):
         model = preset_model(name)
         best = dict.fromkeys(libs, float("inf"))
-        for _ in range(5):
+        for round_ in range(6):   # round 0 warms caches and the CPU clock up: not counted
             for path, lib in libs.items():
                 ckernel._LIB = lib
                 sim = Simulation(model, backend="c")
                 t0 = time.perf_counter()
                 sim.run(t_end=STEPS * model.solver.dt)
-                best[path] = min(best[path], time.perf_counter() - t0)
+                if round_:
+                    best[path] = min(best[path], time.perf_counter() - t0)
         print(name, "  ".join(f"{p.split('/')[-1]}: {best[p] / STEPS * 1e6:.2f} us/step"
                               for p in libs))
 

@@ -21,7 +21,8 @@ typedef struct {
     double *y;          /* (nh, 6, 8) hinge (d, phi) maps */
     double *rc;         /* (nb, 3, 8) body centre maps */
     double *comp;       /* (nh, 6) */
-    double *system, *scaled;            /* (6n, 6n) */
+    double *system;     /* (6n, 6n) */
+    double *scaled;     /* (6n, 8 (6n / 8 + 1)): the scaled system and right-hand side, padded rows */
     double *rhs, *sol, *rows, *cols, *r_tmp, *c_tmp;   /* (6n,) */
     double *arms;       /* (n, 6) */
     double *states;     /* (2, n, points, 13) */

@@ -90,8 +90,9 @@ def workspace(data: AssemblyData) -> SimpleNamespace:
     z = np.zeros
     return SimpleNamespace(
         z=z((n, points, 12, LANES)), y=z((nh, 6, LANES)), rc=z((nb, 3, LANES)), comp=z((nh, 6)),
-        system=z((size, size)), scaled=z((size, LANES * (size // LANES + 1))), rhs=z(size), sol=z(size),
-        rows=z(size), cols=z(size), r_tmp=z(size), c_tmp=z(size), arms=z((n, 6)),
+        # the augmented boundary system, rows padded to whole vectors (solve_boundary)
+        system=z((size, size)), scaled=z((size, LANES * (size // LANES + 1))), rhs=z(size),
+        sol=z(size), rows=z(size), cols=z(size), r_tmp=z(size), c_tmp=z(size), arms=z((n, 6)),
         states=states, body_u=z((2, nb, 6)), hinge_u=z((2, nh, 6)), platform_u=z((2, 6)),
         loads=z((2, n, 6)), body_b=z((nb, 6)), body_h=z((nb, 6)), hinge_b=z((nh, 6)),
         hinge_h=z((nh, 6)), platform_b=z(6), platform_h=z(6), outputs=z(2 * n + 9),
