@@ -10,6 +10,9 @@ moves, so this is the floor below which no two implementations can be expected t
 (and the reason a claim such as "the same results to 1e-9" can be checked at all).
 Variants: the numpy, numba and C backends, each with the plain transfer (the product of
 the branch matrices) and the Riccati sweep (not on C, which has the plain one only).
+
+A second table compares 1, 2 and 3 linearisation passes per step with 4 (C backend, the
+same window and measure): how many passes the answer needs, against the floor above.
 """
 
 from __future__ import annotations
@@ -39,6 +42,17 @@ def _run(model, backend: str, transfer: str, amplitude: float) -> tuple[list[str
     return res.names, res.as_array()
 
 
+def _row(label: str, names: list[str], a: np.ndarray, b: np.ndarray, extra: str = "") -> str:
+    """The table row of b's largest change from a, per group, after SETTLE_S."""
+    keep = a[:, 0] >= SETTLE_S
+    ptp = np.ptp(a[keep, 1:], axis=0)
+    rel = np.abs(a[keep, 1:] - b[keep, 1:]).max(axis=0) / np.where(ptp > 0, ptp, 1)
+    cells = [max(r for r, n in zip(rel, names, strict=True) if pick(n)) for pick in GROUPS.values()]
+    worst = int(np.argmax(rel))
+    return (f"{label} " + " ".join(f"{c:10.2e}" for c in cells)
+            + f" {rel[worst]:10.2e}  {names[worst]:18s} {extra}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", choices=PRESET_NAMES, default="3upu")
@@ -59,16 +73,12 @@ def main() -> None:
             names, a = _run(model, backend, transfer, 0.01)
             _, b = _run(model, backend, transfer, bumped)
             wall = time.perf_counter() - start
-            keep = a[:, 0] >= SETTLE_S
-            cols = names
-            ptp = np.ptp(a[keep, 1:], axis=0)
-            rel = np.abs(a[keep, 1:] - b[keep, 1:]).max(axis=0) / np.where(ptp > 0, ptp, 1)
-            cells = [max(r for r, n in zip(rel, cols, strict=True) if pick(n))
-                     for pick in GROUPS.values()]
-            worst = int(np.argmax(rel))
-            print(f"{backend:8s} {transfer:9s} " + " ".join(f"{c:10.2e}" for c in cells)
-                  + f" {rel[worst]:10.2e}  {cols[worst]:18s} {wall:7.1f}", flush=True)
-
+            print(_row(f"{backend:8s} {transfer:9s}", names, a, b, f"{wall:7.1f}"), flush=True)
+    print("passes per step against 4 (backend c, plain transfer), fraction of peak-to-peak")
+    names, ref = _run(model.with_solver(iterations=4), "c", "plain", 0.01)
+    for iterations in (1, 2, 3):
+        _, a = _run(model.with_solver(iterations=iterations), "c", "plain", 0.01)
+        print(_row(f"{iterations} vs 4{'':12s}", names, ref, a), flush=True)
 
 if __name__ == "__main__":
     main()
