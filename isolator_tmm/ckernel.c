@@ -478,7 +478,7 @@ static void solve_boundary(tmm_t *w, int equilibrate) {
             for (int64_t c = c0; c < nv; c++) { v8 t = pr[c]; pr[c] = qr[c]; qr[c] = t; }
         }
         double inv = 1.0 / s[k * stride + k];
-        r[k] = inv;
+        r[k] = inv;   /* r, free after the equilibration: the back substitution's reciprocals */
         p = k + 1;
         big = -1.0;
         for (int64_t i = k + 1; i < size; i++) {
