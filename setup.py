@@ -5,10 +5,15 @@ The extension is optional: without a working C compiler the install goes on and 
 package runs on numba or numpy (simulation.default_backend). It is compiled for the
 machine it is installed on (-march=native where the compiler takes it): the kernel's
 8-lane map vectors then use the widest vector registers there.
+
+An editable install (the README's) also byte-compiles the package in place, as pip does
+for a regular install: where PYTHONDONTWRITEBYTECODE is set, every process would
+otherwise compile the sources again (about 35 ms of a `simulate` process's start-up).
 """
 
 from __future__ import annotations
 
+import compileall
 import os
 
 from setuptools import Extension, setup
@@ -16,7 +21,14 @@ from setuptools.command.build_ext import build_ext
 
 
 class NativeBuildExt(build_ext):
-    """build_ext with -march=native where the compiler accepts it."""
+    """build_ext with -march=native where the compiler accepts it; in place (an editable
+    install), then the package's bytecode too."""
+
+    def run(self) -> None:
+        super().run()
+        if self.inplace:
+            package = os.path.join(os.path.dirname(os.path.abspath(__file__)), "isolator_tmm")
+            compileall.compile_dir(package, quiet=1)
 
     def build_extensions(self) -> None:
         # -fno-math-errno: sqrt as one instruction (errno is never read here)
