@@ -80,5 +80,6 @@ def main() -> None:
         _, a = _run(model.with_solver(iterations=iterations), "c", "plain", 0.01)
         print(_row(f"{iterations} vs 4{'':12s}", names, ref, a), flush=True)
 
+
 if __name__ == "__main__":
     main()
