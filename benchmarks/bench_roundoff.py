@@ -11,8 +11,10 @@ moves, so this is the floor below which no two implementations can be expected t
 Variants: the numpy, numba and C backends, each with the plain transfer (the product of
 the branch matrices) and the Riccati sweep (not on C, which has the plain one only).
 
-A second table compares 1, 2 and 3 linearisation passes per step with 4 (C backend, the
-same window and measure): how many passes the answer needs, against the floor above.
+A second table compares, with 4 passes about Newmark's predictor (the converged step; C
+backend, the same window and measure), 1, 2 and 3 such passes and the default, the
+extrapolated predictor with its single pass where the extrapolation held: how many
+passes the answer needs, against the floor above.
 """
 
 from __future__ import annotations
@@ -74,11 +76,17 @@ def main() -> None:
             _, b = _run(model, backend, transfer, bumped)
             wall = time.perf_counter() - start
             print(_row(f"{backend:8s} {transfer:9s}", names, a, b, f"{wall:7.1f}"), flush=True)
-    print("passes per step against 4 (backend c, plain transfer), fraction of peak-to-peak")
-    names, ref = _run(model.with_solver(iterations=4), "c", "plain", 0.01)
+    print("against 4 passes per step about Newmark's predictor (backend c, plain "
+          "transfer), fraction of peak-to-peak")
+    newmark = model.with_solver(extrapolate=False)
+    names, ref = _run(newmark.with_solver(iterations=4), "c", "plain", 0.01)
     for iterations in (1, 2, 3):
-        _, a = _run(model.with_solver(iterations=iterations), "c", "plain", 0.01)
-        print(_row(f"{iterations} vs 4{'':12s}", names, ref, a), flush=True)
+        _, a = _run(newmark.with_solver(iterations=iterations), "c", "plain", 0.01)
+        print(_row(f"newmark {iterations}{'':9s}", names, ref, a), flush=True)
+    sim = Simulation(model, paper_base_motion(), backend="c")
+    a = sim.run().as_array()
+    print(_row(f"{'extrapolated':18s}", names, ref, a,
+               f"{sim.passes / sim.step_count:.3f} passes per step"), flush=True)
 
 
 if __name__ == "__main__":

@@ -91,7 +91,8 @@ def _flops(a: Any) -> Any:
 
 
 def count_flops(sim: Simulation, steps: int = 1) -> Counter[str]:
-    """Operations of ``steps`` compiled steps from sim's state, by running the Python source.
+    """Operations per step of ``steps`` compiled steps from sim's state, by running the
+    Python source (and, as "passes", the linearisation passes those ran).
 
     Every njit function of the kernel is swapped for its Python function and every float
     array for one of Flop, so the count is that of the code in kernel.py, branch for branch
@@ -120,23 +121,25 @@ def count_flops(sim: Simulation, steps: int = 1) -> Counter[str]:
         for name, f in dispatchers.items():
             setattr(kernel, name, f)
         kernel.math = saved_math
-    return Counter({k: v // steps for k, v in Flop.count.items()})
+    Flop.count["passes"] = int(float(ws.history[2]) - float(sim._kernel.ws.history[2]))
+    return Counter({k: v // steps if k != "passes" else v for k, v in Flop.count.items()})
 
 
 # ------------------------------------------------------------------------ timing
 def us_per_step(backend: str, steps: int, repeat: int, transfer: str = "plain",
-                preset: str = "3upu") -> float:
-    """Best of ``repeat`` runs of ``steps`` steps of a preset model at dt = 1e-4 s
-    (default the paper's case), microseconds."""
+                preset: str = "3upu") -> tuple[float, float]:
+    """(microseconds, passes) per step: best of ``repeat`` runs of ``steps`` steps of a
+    preset model at dt = 1e-4 s (default the paper's case), and the passes those ran."""
     model = preset_model(preset).with_solver(dt=1e-4)
     sim = Simulation(model, backend=backend, transfer=transfer)
     sim.run(t_end=sim.time + 10 * 1e-4)      # compile (or load) outside the timing
     best = math.inf
+    passes, done = sim.passes, sim.step_count
     for _ in range(repeat):
         start = time.perf_counter()
         sim.run(t_end=sim.time + steps * 1e-4)
         best = min(best, time.perf_counter() - start)
-    return best / steps * 1e6
+    return best / steps * 1e6, (sim.passes - passes) / (sim.step_count - done)
 
 
 def command(t_end: float, out: Path) -> list[str]:
@@ -201,10 +204,10 @@ def main() -> None:
 
     transfers = ("plain", "riccati") if args.transfer == "both" else (args.transfer,)
     compiled = ("c", "numba") if default_backend() == "c" else ("numba",)
-    print("dt = 1e-4 s, 2 passes per step; us per step, best of "
+    print("dt = 1e-4 s, the default predictor (extrapolated); us per step, best of "
           f"{args.repeat} (all figures of this run; the C kernel has the plain transfer only)")
     print(f"{'model':8s} {'transfer':9s} {'c':>8s} {'numba':>8s} {'numpy':>9s} "
-          f"{'numba/c':>8s} {'numpy/c':>8s}")
+          f"{'numba/c':>8s} {'numpy/c':>8s}  passes/step")
     per_step: dict[tuple[str, str, str], float] = {}
     for preset in ("3upu", "hexapod"):
         for transfer in transfers:
@@ -212,21 +215,23 @@ def main() -> None:
                    for b in compiled if b != "c" or transfer == "plain"}
             row["numpy"] = us_per_step("numpy", args.numpy_steps, args.repeat, transfer,
                                        preset)
-            per_step.update({(preset, transfer, b): t for b, t in row.items()})
-            t_c = row.get("c", math.nan)
-            print(f"{preset:8s} {transfer:9s} {t_c:8.2f} {row['numba']:8.2f} "
-                  f"{row['numpy']:9.1f} {row['numba'] / t_c:8.2f} {row['numpy'] / t_c:8.1f}")
+            per_step.update({(preset, transfer, b): t for b, (t, _) in row.items()})
+            t_c = row["c"][0] if "c" in row else math.nan
+            t_nb, t_np = row["numba"][0], row["numpy"][0]
+            passes = ", ".join(f"{b} {p:.3f}" for b, (_, p) in row.items())
+            print(f"{preset:8s} {transfer:9s} {t_c:8.2f} {t_nb:8.2f} "
+                  f"{t_np:9.1f} {t_nb / t_c:8.2f} {t_np / t_c:8.1f}  {passes}")
     for transfer in transfers:
         sim = Simulation(IsolatorModel().with_solver(dt=1e-4), backend="numba",
                          transfer=transfer)
-        sim.run(t_end=0.01)                   # a state in motion, not the static one
-        ops = count_flops(sim)
+        sim.run(t_end=0.2)          # in motion, past the start's steps of two passes
+        ops = count_flops(sim, steps=10)
         flops = ops["arith"] + ops["sqrt"]
         rates = ", ".join(f"{b} {flops / (per_step[('3upu', transfer, b)] * 1e-6) / 1e9:.2f}"
                           for b in compiled if ("3upu", transfer, b) in per_step)
         print(f"3upu {transfer}: floating-point operations per compiled step: {flops} "
               f"(+ - * / and sqrt; plus {ops['transcendental']} sin/cos/atan2/asin/hypot "
-              f"calls); GFLOP/s: {rates}")
+              f"calls; {ops['passes']} passes in 10 steps); GFLOP/s: {rates}")
     print(f"(the process below runs the CLI's defaults: the plain transfer on backend "
           f"{default_backend()!r})")
 

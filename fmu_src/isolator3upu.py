@@ -572,7 +572,8 @@ def _variables(model: Any) -> tuple[Variable, ...]:
                          "internal time step of the solver (> 0); a communication step that is "
                          "no multiple of it ends with one shorter step"),
         _model_parameter(model, "newmark_iterations", "solver", "iterations",
-                         "linearisation passes per internal step (1 = lagged single pass)",
+                         "linearisation passes of an internal step where the extrapolated "
+                         "predictor did not hold (the start, a kink of an input); elsewhere 1",
                          kind="integer"),
         _model_parameter(model, "newmark_beta", "solver", "beta",
                          "Newmark beta (> 0; 0.25 with gamma 0.5 is the trapezoidal rule)"),
@@ -1024,7 +1025,7 @@ def _copy_c_kernel(kernel: Any) -> Any:
     """A new ckernel.Kernel of the same layout with a copy of kernel's work arrays (the
     linearisation point, the last pass, the steps since the last equilibration): it steps
     on as kernel would, to the bit."""
-    twin = type(kernel)(kernel.data)
+    twin = type(kernel)(kernel.data, extrapolated=bool(kernel.model.predictor))
     for name, values in vars(kernel.ws).items():
         np.copyto(getattr(twin.ws, name), values)
     return twin

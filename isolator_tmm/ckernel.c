@@ -28,6 +28,11 @@
  * counted in the work arrays, so that the answer does not depend on how the steps are
  * split into calls */
 #define RESCALE_STEPS 256
+/* the extrapolated predictor's test (extrapolation_held): the largest second difference of
+ * each quantity of the state vectors against its largest change in the step */
+#ifndef EXTRAPOLATION_RATIO
+#define EXTRAPOLATION_RATIO 0.1
+#endif
 
 /* reduced alignment: numpy guarantees 8 bytes, not 64 */
 typedef double v8 __attribute__((vector_size(64), aligned(8)));
@@ -619,9 +624,10 @@ static void set_compliance(tmm_t *w, double a1) {
         w->comp[i] = 1.0 / (w->hinge_stiffness[i] + a1 * w->hinge_damping[i]);
 }
 
-/* result buffer 1 -> buffer 0, the last accepted result */
+/* result buffer 1 -> buffer 0, the last accepted result; the states of buffer 0 -> 2 */
 static void accept(tmm_t *w) {
     int64_t ns = w->n * w->points * 13;
+    memcpy(w->states + 2 * ns, w->states, sizeof(double) * ns);
     memcpy(w->states, w->states + ns, sizeof(double) * ns);
     memcpy(w->body_u, w->body_u + 6 * w->nb, sizeof(double) * 6 * w->nb);
     memcpy(w->hinge_u, w->hinge_u + 6 * w->nh, sizeof(double) * 6 * w->nh);
@@ -641,6 +647,43 @@ static inline void newmark_start(const double *st, double *hb, double *hh, doubl
         hh[i] = v + dt * (1.0 - gamma) * a + gamma * dt * b;
         pred[i] = u + dt * v + 0.5 * (dt * dt) * a;
     }
+}
+
+/* the extrapolated predictor of an element's 6 variables: Newmark's u of the step with the
+ * acceleration at its end extrapolated linearly from the last two, 2 a - a_prev, in place
+ * of a (newmark.extrapolated_predictor); a_prev then takes a */
+static inline void extrapolated_predictor(const double *st, double *a_prev, double *pred,
+                                          double dt, double beta) {
+    for (int i = 0; i < 6; i++) pred[i] += beta * dt * dt * (st[12 + i] - a_prev[i]);
+}
+
+/* the state vectors of the last two steps extrapolated linearly, 2 z_0 - z_prev, into
+ * buffer 1: the first pass's linearisation point (simulation.extrapolated_states) */
+static void extrapolate_states(tmm_t *w) {
+    int64_t ns = w->n * w->points * 13;
+    const double *z0 = w->states, *zp = w->states + 2 * ns;
+    double *z1 = w->states + ns;
+    for (int64_t i = 0; i < ns; i++) z1[i] = 2.0 * z0[i] - zp[i];
+}
+
+/* simulation.extrapolation_held: whether the pass about the extrapolated states may end
+ * the step. For each quantity of z (r, theta, m, q) over all points, the largest second
+ * difference z_1 - 2 z_0 + z_prev (the extrapolation's error) must be at most
+ * EXTRAPOLATION_RATIO times the largest change z_1 - z_0 of the step. NaN entries (past a
+ * short branch) take no part. */
+static int extrapolation_held(const tmm_t *w) {
+    int64_t cells = w->n * w->points, ns = cells * 13;
+    const double *z0 = w->states, *z1 = w->states + ns, *zp = w->states + 2 * ns;
+    double err[4] = {0, 0, 0, 0}, step[4] = {0, 0, 0, 0};
+    for (int64_t c = 0; c < cells; c++)
+        for (int i = 0; i < 12; i++) {
+            int64_t k = 13 * c + i;
+            err[i / 3] = maxd(err[i / 3], fabs(z1[k] - 2.0 * z0[k] + zp[k]));
+            step[i / 3] = maxd(step[i / 3], fabs(z1[k] - z0[k]));
+        }
+    for (int g = 0; g < 4; g++)
+        if (!(err[g] <= EXTRAPOLATION_RATIO * step[g])) return 0;
+    return 1;
 }
 
 static inline void newmark_end(double *st, const double *u, const double *hb, const double *hh,
@@ -685,31 +728,52 @@ int tmm_run_steps(tmm_t *w, double *bodies, double *hinges, double *platform, do
     int64_t ns = w->n * w->points * 13;
     set_compliance(w, a1);
     for (int64_t step = 0; step < n_steps; step++) {
-        for (int64_t b = 0; b < nb; b++)
+        /* the extrapolated predictor needs the step before, taken at the same dt */
+        int extrapolated = w->predictor == EXTRAPOLATED && w->history[0] >= 1.0
+                           && w->history[1] == dt;
+        for (int64_t b = 0; b < nb; b++) {
             newmark_start(bodies + 18 * b, w->body_b + 6 * b, w->body_h + 6 * b,
                           w->body_u + 6 * (nb + b), dt, beta, gamma, a0);
-        for (int64_t h = 0; h < nh; h++)
+            if (extrapolated)
+                extrapolated_predictor(bodies + 18 * b, w->body_a + 6 * b, w->body_u + 6 * (nb + b), dt, beta);
+        }
+        for (int64_t h = 0; h < nh; h++) {
             newmark_start(hinges + 18 * h, w->hinge_b + 6 * h, w->hinge_h + 6 * h,
                           w->hinge_u + 6 * (nh + h), dt, beta, gamma, a0);
+            if (extrapolated)
+                extrapolated_predictor(hinges + 18 * h, w->hinge_a + 6 * h, w->hinge_u + 6 * (nh + h), dt, beta);
+        }
         newmark_start(platform, w->platform_b, w->platform_h, w->platform_u + 6, dt, beta, gamma, a0);
+        if (extrapolated) {
+            extrapolated_predictor(platform, w->platform_a, w->platform_u + 6, dt, beta);
+            extrapolate_states(w);
+        }
         const double *pose = poses + 6 * step, *force = forces + n_forces * step;
         int rescale = *w->scaled_steps <= 0 || *w->scaled_steps >= RESCALE_STEPS;
         if (rescale) *w->scaled_steps = 0;
         *w->scaled_steps += 1;
-        pass(w, 0, 1, a0, a1, pose, force, rescale);
-        for (int64_t it = 1; it < iterations; it++) pass(w, 1, 1, a0, a1, pose, force, 0);
+        pass(w, extrapolated, 1, a0, a1, pose, force, rescale);
+        int64_t passes = extrapolated && extrapolation_held(w) ? 1 : iterations;
+        for (int64_t it = 1; it < passes; it++) pass(w, 1, 1, a0, a1, pose, force, 0);
+        w->history[2] += (double)passes;
         /* a NaN or infinity anywhere makes the sum non-finite (inf - inf is NaN): one
          * test instead of one per value */
         double sum = 0.0;
         for (int64_t i = 0; i < 6 * nh; i++) sum += w->hinge_u[6 * nh + i];
         for (int64_t i = 0; i < 6 * nb; i++) sum += w->body_u[6 * nb + i];
         if (!isfinite(sum)) { *done = step; return NON_FINITE; }
+        /* the accelerations of the step's start become the history of the next */
+        for (int64_t b = 0; b < nb; b++) memcpy(w->body_a + 6 * b, bodies + 18 * b + 12, sizeof(double) * 6);
+        for (int64_t h = 0; h < nh; h++) memcpy(w->hinge_a + 6 * h, hinges + 18 * h + 12, sizeof(double) * 6);
+        memcpy(w->platform_a, platform + 12, sizeof(double) * 6);
         for (int64_t b = 0; b < nb; b++)
             newmark_end(bodies + 18 * b, w->body_u + 6 * (nb + b), w->body_b + 6 * b, w->body_h + 6 * b, a0, a1);
         for (int64_t h = 0; h < nh; h++)
             newmark_end(hinges + 18 * h, w->hinge_u + 6 * (nh + h), w->hinge_b + 6 * h, w->hinge_h + 6 * h, a0, a1);
         newmark_end(platform, w->platform_u + 6, w->platform_b, w->platform_h, a0, a1);
         accept(w);
+        w->history[0] = 1.0;
+        w->history[1] = dt;
         outputs(w, hinges, force);
         int64_t row = sample[step];
         if (row >= 0) {
@@ -742,6 +806,7 @@ int tmm_static(tmm_t *w, const double *pose, const double *forces, double tolera
     for (int i = 0; i < 3; i++) w->platform_u[3 + i] = pose[3 + i];
     set_compliance(w, 0.0);
     *w->scaled_steps = 0;
+    w->history[0] = 0.0;
     for (int64_t it = 0; it < max_passes; it++) {
         memcpy(w->body_u + 6 * nb, w->body_u, sizeof(double) * 6 * nb);
         memcpy(w->hinge_u + 6 * nh, w->hinge_u, sizeof(double) * 6 * nh);

@@ -6,10 +6,13 @@
 
 /* status codes, as kernel_data.py */
 enum { OK = 0, NON_FINITE = 1, LEFT_WORKSPACE = 2, NOT_CONVERGED = 3 };
+/* tmm_t.predictor, as kernel_data.py */
+enum { NEWMARK = 0, EXTRAPOLATED = 1 };
 
 /* ckernel.py's _Struct, field by field; shapes in its workspace() */
 typedef struct {
     int64_t n, points, nh, nb, max_h, max_b;
+    int64_t predictor;  /* NEWMARK or EXTRAPOLATED (kernel_data.py) */
     const int64_t *branch_hinges, *branch_bodies, *branch_body_count, *motor_hinges;
     const int64_t *hinge_actuator;
     const double *base_points, *hinge_frames, *hinge_stiffness, *hinge_damping;
@@ -25,10 +28,12 @@ typedef struct {
     double *scaled;     /* (6n, 8 (6n / 8 + 1)): the scaled system and right-hand side, padded rows */
     double *rhs, *sol, *rows, *cols, *r_tmp, *c_tmp;   /* (6n,) */
     double *arms;       /* (n, 6) */
-    double *states;     /* (2, n, points, 13) */
+    double *states;     /* (3, n, points, 13): accepted, being computed, the step before */
     double *body_u, *hinge_u, *platform_u, *loads;     /* (2, nb, 6) (2, nh, 6) (2, 6) (2, n, 6) */
     double *body_b, *body_h, *hinge_b, *hinge_h, *platform_b, *platform_h;
     double *outputs;    /* (2n + 9,) */
+    double *body_a, *hinge_a, *platform_a;  /* (nb, 6) (nh, 6) (6,) accelerations a step back */
+    double *history;    /* (2,): steps of the history held (0: none), their dt */
     int64_t *scaled_steps;  /* (1,) steps since the last equilibration */
 } tmm_t;
 

@@ -63,14 +63,15 @@ def load_library(path: str | None = None) -> ctypes.CDLL:
 _LIB = load_library()
 
 # tmm_t of ckernel.c, field by field: sizes, model arrays, work arrays
-_SIZES = ("n", "points", "nh", "nb", "max_h", "max_b")
+_SIZES = ("n", "points", "nh", "nb", "max_h", "max_b", "predictor")
 _MODEL = ("branch_hinges", "branch_bodies", "branch_body_count", "motor_hinges",
           "hinge_actuator", "base_points", "hinge_frames", "hinge_stiffness", "hinge_damping",
           "body_mass", "body_inertia", "body_l_ic", "body_l_io", "platform_inertia",
           "platform_l_inputs", "platform_l_ic", "gravity")
 _WORK = ("z", "y", "rc", "comp", "system", "scaled", "rhs", "sol", "rows", "cols", "r_tmp",
          "c_tmp", "arms", "states", "body_u", "hinge_u", "platform_u", "loads", "body_b",
-         "body_h", "hinge_b", "hinge_h", "platform_b", "platform_h", "outputs")
+         "body_h", "hinge_b", "hinge_h", "platform_b", "platform_h", "outputs", "body_a",
+         "hinge_a", "platform_a", "history")
 
 
 class _Struct(ctypes.Structure):
@@ -96,7 +97,9 @@ def workspace(data: AssemblyData) -> SimpleNamespace:
         states=states, body_u=z((2, nb, 6)), hinge_u=z((2, nh, 6)), platform_u=z((2, 6)),
         loads=z((2, n, 6)), body_b=z((nb, 6)), body_h=z((nb, 6)), hinge_b=z((nh, 6)),
         hinge_h=z((nh, 6)), platform_b=z(6), platform_h=z(6), outputs=z(2 * n + 9),
-        scaled_steps=np.zeros(1, dtype=np.int64))
+        body_a=z((nb, 6)), hinge_a=z((nh, 6)), platform_a=z(6),
+        # steps of the extrapolated predictor's history held (0 or 1), their dt, passes run
+        history=z(3), scaled_steps=np.zeros(1, dtype=np.int64))
 
 
 def array_address(a: np.ndarray, dtype: type, name: str,
@@ -112,18 +115,19 @@ def array_address(a: np.ndarray, dtype: type, name: str,
 
 class Kernel(KernelBase):
     """The C solver bound to one layout: its constants and work arrays; the interface of
-    kernel.Kernel (plain transfer, uncoupled hinge laws)."""
+    kernel.Kernel (plain transfer, uncoupled hinge laws); ``extrapolated`` selects the
+    predictor (kernel_data.KernelModel)."""
 
-    def __init__(self, data: AssemblyData) -> None:
+    def __init__(self, data: AssemblyData, extrapolated: bool = False) -> None:
         if not data.all_diagonal:
             raise ValueError("the C kernel takes uncoupled (diagonal) hinge laws only")
         self.data = data
-        self.model: KernelModel = kernel_model(data)
+        self.model: KernelModel = kernel_model(data, extrapolated=extrapolated)
         self.ws = workspace(data)
         m = self.model
         st = _Struct()
         sizes = (data.n_branches, data.max_points, len(data.hinge_frames), len(data.body_mass),
-                 m.branch_hinges.shape[1], m.branch_bodies.shape[1])
+                 m.branch_hinges.shape[1], m.branch_bodies.shape[1], m.predictor)
         for name, value in zip(_SIZES, sizes, strict=True):
             setattr(st, name, value)
         for name in _MODEL:

@@ -40,7 +40,10 @@ from numpy.typing import NDArray
 
 from .assembly import AssemblyData, Estimate, History, PassResult
 from .kernel_data import (  # noqa: F401  (re-exported: the kernel's public names)
+    EXTRAPOLATED,
+    EXTRAPOLATION_RATIO,
     LEFT_WORKSPACE,
+    NEWMARK,
     NON_FINITE,
     NOT_CONVERGED,
     OK,
@@ -71,7 +74,8 @@ class Workspace(NamedTuple):
     """Work arrays of the compiled code, allocated once per layout.
 
     Two result buffers (index 0: the last accepted step, 1: the pass being computed) so
-    that a failed step leaves the last good state in place.
+    that a failed step leaves the last good state in place; the states have a third, the
+    step before the last (the extrapolated predictor's).
     """
 
     z: Array          # (n, points, 7, 12) branch maps at every connection point
@@ -87,7 +91,7 @@ class Workspace(NamedTuple):
     r_tmp: Array      # (6n,)
     c_tmp: Array      # (6n,)
     arms: Array       # (n, 6) platform lever arms A (l_k - l_ic), A l_k
-    states: Array     # (2, n, points, 13) state vectors
+    states: Array     # (3, n, points, 13) state vectors
     body_u: Array     # (2, B, 6) r_C, theta
     hinge_u: Array    # (2, H, 6) d, phi
     platform_u: Array  # (2, 6) r_C, theta
@@ -104,6 +108,12 @@ class Workspace(NamedTuple):
     ric_piv: IntArray  # (n, points, 6)
     ric_mf: Array     # (n, points, 6) U_fx e_k + u_f, the affine part of f_(k+1)
     ric_f: Array      # (6,) scratch load vector of the back sweep
+    # the extrapolated predictor: accelerations a step back, and
+    # history = (steps held, 0 or 1; their dt; linearisation passes run)
+    body_a: Array     # (B, 6)
+    hinge_a: Array    # (H, 6)
+    platform_a: Array  # (6,)
+    history: Array    # (3,)
 
 
 def workspace(data: AssemblyData) -> Workspace:
@@ -120,7 +130,8 @@ def workspace(data: AssemblyData) -> Workspace:
         np.zeros((2, 6)), np.zeros((2, n, 6)), np.zeros((nb, 6)), np.zeros((nb, 6)),
         np.zeros((nh, 6)), np.zeros((nh, 6)), np.zeros(6), np.zeros(6),
         np.zeros(2 * n + 9), np.zeros((n, points, 6, 6)),
-        np.zeros((n, points, 6), dtype=np.int64), np.zeros((n, points, 6)), np.zeros(6))
+        np.zeros((n, points, 6), dtype=np.int64), np.zeros((n, points, 6)), np.zeros(6),
+        np.zeros((nb, 6)), np.zeros((nh, 6)), np.zeros(6), np.zeros(3))
 
 
 # ------------------------------------------------------------- 3-vectors and 3 x 3
@@ -914,7 +925,9 @@ def _set_compliance(mdl: KernelModel, ws: Workspace, a1: float) -> None:
 
 @_jit
 def _accept(ws: Workspace) -> None:
-    """Copy the result buffer 1 to buffer 0, the last accepted result."""
+    """Copy the result buffer 1 to buffer 0, the last accepted result (and the states of
+    buffer 0 to 2)."""
+    ws.states[2] = ws.states[0]
     ws.states[0] = ws.states[1]
     ws.body_u[0] = ws.body_u[1]
     ws.hinge_u[0] = ws.hinge_u[1]
@@ -943,6 +956,44 @@ def _newmark_start(u: Array, v: Array, a: Array, hist_b: Array, hist_h: Array, p
         hist_b[i] = b
         hist_h[i] = v[i] + dt * (1.0 - gamma) * a[i] + gamma * dt * b
         pred[i] = u[i] + dt * v[i] + 0.5 * dt ** 2 * a[i]
+
+
+@_jit
+def _extrapolated_predictor(a: Array, a_prev: Array, pred: Array, dt: float,
+                            beta: float) -> None:
+    """newmark.extrapolated_predictor from _newmark_start's predictor: the acceleration at
+    the step's end taken as 2 a - a_prev."""
+    for i in range(a.shape[0]):
+        pred[i] += beta * dt * dt * (a[i] - a_prev[i])
+
+
+@_jit
+def _extrapolate_states(ws: Workspace) -> None:
+    """simulation.extrapolated_states into buffer 1: 2 z_0 - z_prev."""
+    ws.states[1] = 2.0 * ws.states[0] - ws.states[2]
+
+
+@_jit
+def _extrapolation_held(ws: Workspace) -> bool:
+    """simulation.extrapolation_held on the state buffers (1: the pass, 0: the last step,
+    2: the step before)."""
+    err = np.zeros(4)
+    step = np.zeros(4)
+    z0, z1, zp = ws.states[0], ws.states[1], ws.states[2]
+    for j in range(z0.shape[0]):
+        for p in range(z0.shape[1]):
+            for i in range(12):
+                e = abs(z1[j, p, i] - 2.0 * z0[j, p, i] + zp[j, p, i])
+                d = abs(z1[j, p, i] - z0[j, p, i])
+                # comparisons, as C's maxd: NaN (past a short branch) takes no part
+                if e > err[i // 3]:
+                    err[i // 3] = e
+                if d > step[i // 3]:
+                    step[i // 3] = d
+    for g in range(4):
+        if not err[g] <= EXTRAPOLATION_RATIO * step[g]:
+            return False
+    return True
 
 
 @_jit
@@ -996,18 +1047,31 @@ def _run_steps(mdl: KernelModel, ws: Workspace, body: Array, hinge: Array, platf
     _set_compliance(mdl, ws, a1)
     nb, nh = body.shape[0], hinge.shape[0]
     for step in range(poses.shape[0]):
+        # the extrapolated predictor needs the step before, taken at the same dt
+        extrapolated = (mdl.predictor == EXTRAPOLATED and ws.history[0] >= 1.0
+                        and ws.history[1] == dt)
         for b in range(nb):
             _newmark_start(body[b, 0], body[b, 1], body[b, 2], ws.body_b[b], ws.body_h[b],
                            ws.body_u[1, b], dt, beta, gamma, a0)
+            if extrapolated:
+                _extrapolated_predictor(body[b, 2], ws.body_a[b], ws.body_u[1, b], dt, beta)
         for hn in range(nh):
             _newmark_start(hinge[hn, 0], hinge[hn, 1], hinge[hn, 2], ws.hinge_b[hn],
                            ws.hinge_h[hn], ws.hinge_u[1, hn], dt, beta, gamma, a0)
+            if extrapolated:
+                _extrapolated_predictor(hinge[hn, 2], ws.hinge_a[hn], ws.hinge_u[1, hn], dt,
+                                        beta)
         _newmark_start(platform[0], platform[1], platform[2], ws.platform_b, ws.platform_h,
                        ws.platform_u[1], dt, beta, gamma, a0)
+        if extrapolated:
+            _extrapolated_predictor(platform[2], ws.platform_a, ws.platform_u[1], dt, beta)
+            _extrapolate_states(ws)
         pose, force = poses[step], forces[step]
-        _pass(mdl, ws, 0, 1, a0, a1, pose, force, True)
-        for _ in range(iterations - 1):
+        _pass(mdl, ws, 1 if extrapolated else 0, 1, a0, a1, pose, force, True)
+        passes = 1 if extrapolated and _extrapolation_held(ws) else iterations
+        for _ in range(passes - 1):
             _pass(mdl, ws, 1, 1, a0, a1, pose, force, False)
+        ws.history[2] += passes
         finite = True
         for hn in range(nh):
             for i in range(6):
@@ -1017,12 +1081,18 @@ def _run_steps(mdl: KernelModel, ws: Workspace, body: Array, hinge: Array, platf
                 finite = finite and math.isfinite(ws.body_u[1, b, i])
         if not finite:
             return NON_FINITE, step
+        # the accelerations of the step's start become the history of the next
+        ws.body_a[:, :] = body[:, 2]
+        ws.hinge_a[:, :] = hinge[:, 2]
+        ws.platform_a[:] = platform[2]
         for b in range(nb):
             _newmark_end(body[b], ws.body_u[1, b], ws.body_b[b], ws.body_h[b], a0, a1)
         for hn in range(nh):
             _newmark_end(hinge[hn], ws.hinge_u[1, hn], ws.hinge_b[hn], ws.hinge_h[hn], a0, a1)
         _newmark_end(platform, ws.platform_u[1], ws.platform_b, ws.platform_h, a0, a1)
         _accept(ws)
+        ws.history[0] = 1.0
+        ws.history[1] = dt
         _outputs(mdl, ws, hinge, force, ws.outputs)
         row = sample[step]
         if row >= 0:
@@ -1066,6 +1136,7 @@ def _static(mdl: KernelModel, ws: Workspace, pose: Array, forces: Array, toleran
     for i in range(3):
         ws.platform_u[0, 3 + i] = pose[3 + i]
     _set_compliance(mdl, ws, 0.0)
+    ws.history[0] = 0.0
     for _ in range(max_passes):
         ws.body_u[1] = ws.body_u[0]
         ws.hinge_u[1] = ws.hinge_u[0]
@@ -1107,13 +1178,15 @@ class Kernel(KernelBase):
 
     ``riccati``: every pass, of the time steps and of the statics, solves the boundary
     problem by the Riccati sweep (``transfer="riccati"`` of simulation.Simulation)
-    instead of the product of the branch maps.
+    instead of the product of the branch maps. ``extrapolated``: the extrapolated
+    predictor (kernel_data.KernelModel.predictor).
     """
 
-    def __init__(self, data: AssemblyData, riccati: bool = False) -> None:
+    def __init__(self, data: AssemblyData, riccati: bool = False,
+                 extrapolated: bool = False) -> None:
         self.data = data
         self.riccati = riccati
-        self.model = kernel_model(data, riccati)
+        self.model = kernel_model(data, riccati, extrapolated)
         self.ws = workspace(data)
 
     def static(self, base_pose: Array, actuator_forces: Array, tolerance: float = 1e-13,

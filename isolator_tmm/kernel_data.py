@@ -20,6 +20,10 @@ IntArray = NDArray[np.int64]
 OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED = 0, 1, 2, 3
 # KernelModel.transfer: how a pass solves the boundary problem (simulation.TRANSFERS)
 PLAIN, RICCATI = 0, 1
+# KernelModel.predictor: the first pass's linearisation point (simulation.PREDICTORS)
+NEWMARK, EXTRAPOLATED = 0, 1
+# the extrapolated predictor's test (simulation.extrapolation_held); ckernel.c defines the same
+EXTRAPOLATION_RATIO = 0.1
 
 
 class KernelModel(NamedTuple):
@@ -29,7 +33,10 @@ class KernelModel(NamedTuple):
     branch j, base to platform, padded with -1; ``branch_body_count[j]`` bodies and one hinge
     more per branch. Units as in AssemblyData. ``transfer`` selects the pass: PLAIN (the
     branch maps of the bottom loads, assembly.run_pass) or RICCATI (the sweep of
-    riccati.run_pass_riccati).
+    riccati.run_pass_riccati). ``predictor`` selects the first pass's linearisation point:
+    NEWMARK (the last step's state vectors, Newmark's predictor) or EXTRAPOLATED (both
+    extrapolated from the last two steps, and a single pass where that held; see
+    simulation.Simulation).
     """
 
     branch_hinges: IntArray      # (n, max hinges)
@@ -51,11 +58,14 @@ class KernelModel(NamedTuple):
     platform_l_ic: Array         # (3,)
     gravity: Array               # (3,)
     transfer: int                # PLAIN or RICCATI
+    predictor: int               # NEWMARK or EXTRAPOLATED
 
 
-def kernel_model(data: AssemblyData, riccati: bool = False) -> KernelModel:
+def kernel_model(data: AssemblyData, riccati: bool = False,
+                 extrapolated: bool = False) -> KernelModel:
     """The constant arrays of ``data`` in the dtypes and layout the compiled code needs;
-    ``riccati`` selects the Riccati pass (KernelModel.transfer)."""
+    ``riccati`` selects the Riccati pass (KernelModel.transfer), ``extrapolated`` the
+    predictor (KernelModel.predictor)."""
     n = data.n_branches
     max_h = max(len(h) for h in data.branch_hinges)
     max_b = max(max((len(b) for b in data.branch_bodies), default=0), 1)
@@ -85,7 +95,7 @@ def kernel_model(data: AssemblyData, riccati: bool = False) -> KernelModel:
         f(data.body_mass, nb), f(data.body_inertia, nb, 3, 3), f(data.body_l_ic, nb, 3),
         f(data.body_l_io, nb, 3), float(data.platform_mass), f(data.platform_inertia, 3, 3),
         f(data.platform_l_inputs, n, 3), f(data.platform_l_ic, 3), f(data.gravity, 3),
-        RICCATI if riccati else PLAIN)
+        RICCATI if riccati else PLAIN, EXTRAPOLATED if extrapolated else NEWMARK)
 
 
 def result(ws: Any, buffer: int = 0) -> PassResult:
@@ -97,9 +107,10 @@ def result(ws: Any, buffer: int = 0) -> PassResult:
 
 
 def state_buffers(data: AssemblyData) -> Array:
-    """The two result buffers of the state vectors, (2, n, points, 13): zero with the
-    trailing 1 of z, NaN past a short branch's top."""
-    states = np.full((2, data.n_branches, data.max_points, 13), np.nan)
+    """The buffers of the state vectors, (3, n, points, 13): the last accepted step, the
+    pass being computed, the step before the last (the extrapolated predictor's); zero with
+    the trailing 1 of z, NaN past a short branch's top."""
+    states = np.full((3, data.n_branches, data.max_points, 13), np.nan)
     for j, p in enumerate(data.branch_points):
         states[:, j, :p] = 0.0
         states[:, j, :p, 12] = 1.0
@@ -129,9 +140,19 @@ class KernelBase:
     ws: Any
 
     def load(self, last: PassResult) -> None:
-        """Take ``last.states`` as the linearisation point of the next step."""
+        """Take ``last.states`` as the linearisation point of the next step. Unless they
+        are the kernel's own last step (a run continued), the history of the extrapolated
+        predictor is dropped."""
         valid = ~np.isnan(self.ws.states[0])
-        self.ws.states[0][valid] = np.asarray(last.states)[valid]
+        new = np.asarray(last.states)[valid]
+        if not np.array_equal(self.ws.states[0][valid], new):
+            self.ws.history[0] = 0.0
+            self.ws.states[0][valid] = new
+
+    @property
+    def passes(self) -> int:
+        """Linearisation passes run by the time steps of this kernel so far."""
+        return int(self.ws.history[2])
 
     def outputs(self) -> Array:
         """The MODEL.md outputs of the last step run."""

@@ -52,3 +52,14 @@ def newmark_update(c: NewmarkCoefficients, u_new: Array, b: Array, h: Array
 def newmark_predictor(c: NewmarkCoefficients, u: Array, v: Array, a: Array) -> Array:
     """Second-order Taylor estimate of the new position, the first linearisation point."""
     return u + c.dt * v + 0.5 * c.dt**2 * a
+
+
+def extrapolated_predictor(c: NewmarkCoefficients, u: Array, v: Array, a: Array,
+                           a_prev: Array) -> Array:
+    """Newmark's new position with the new acceleration extrapolated from the last two.
+
+    u + dt v + dt^2 ((1/2 - beta) a + beta a_new) with a_new = 2 a - a_prev: off by
+    O(dt^4) on a smooth motion, against O(dt^3) for :func:`newmark_predictor`. a_prev is
+    the acceleration one step (of the same dt) before a.
+    """
+    return newmark_predictor(c, u, v, a) + c.beta * c.dt * c.dt * (a - a_prev)

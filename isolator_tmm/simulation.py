@@ -32,9 +32,16 @@ from .excitation import (
     constant_forces,
     paper_base_motion,
 )
+from .kernel_data import EXTRAPOLATION_RATIO
 from .layout import Layout, build_layout, output_names
 from .model import IsolatorModel
-from .newmark import NewmarkCoefficients, newmark_history, newmark_predictor, newmark_update
+from .newmark import (
+    NewmarkCoefficients,
+    extrapolated_predictor,
+    newmark_history,
+    newmark_predictor,
+    newmark_update,
+)
 from .riccati import run_pass_riccati
 from .rotation import (
     angular_velocity_matrix,
@@ -200,6 +207,30 @@ def _estimate_from(res: PassResult) -> Estimate:
                     res.hinge_u[:, 3:].copy(), res.platform_u[3:].copy())
 
 
+def extrapolated_states(z0: Array, z_prev: Array) -> Array:
+    """The state vectors extrapolated linearly from the last two steps: 2 z0 - z_prev."""
+    return 2.0 * z0 - z_prev
+
+
+def extrapolation_held(z1: Array, z0: Array, z_prev: Array,
+                       ratio: float = EXTRAPOLATION_RATIO) -> bool:
+    """Whether a pass about :func:`extrapolated_states` may end the step.
+
+    z1, z0, z_prev (n, points, 13): the pass's state vectors and those of the last two
+    steps. For each quantity (r, theta, m, q) over all points, the extrapolation's error
+    z1 - 2 z0 + z_prev must be at most ``ratio`` times the step's change z1 - z0 (largest
+    entries; NaN past a short branch takes no part). On a smooth motion the ratio is of
+    order omega dt; a kink in the input (a start, a jump of an input's slope) breaks it.
+    """
+    for g in range(4):
+        cols = slice(3 * g, 3 * g + 3)
+        err = np.nan_to_num(np.abs(z1[..., cols] - 2.0 * z0[..., cols] + z_prev[..., cols]))
+        step = np.nan_to_num(np.abs(z1[..., cols] - z0[..., cols]))
+        if not err.max(initial=0.0) <= ratio * step.max(initial=0.0):
+            return False
+    return True
+
+
 def outputs_of(data: AssemblyData, res: PassResult, hinge_v: Array,
                actuator_forces: Array) -> dict[str, float]:
     """The MODEL.md outputs from a pass and the hinge deformation rates."""
@@ -273,7 +304,8 @@ class Simulation:
             kernel = _load_kernel()
             if kernel is None:
                 raise ValueError("backend 'numba' needs numba, which does not import here")
-            self._kernel = kernel.Kernel(self.data, riccati=transfer == "riccati")
+            self._kernel = kernel.Kernel(self.data, riccati=transfer == "riccati",
+                                         extrapolated=model.solver.extrapolate)
         elif self.backend == "c":
             if transfer != "plain":
                 raise ValueError(f"backend 'c' has the plain transfer only, not {transfer!r}: "
@@ -282,10 +314,15 @@ class Simulation:
             if ckernel is None:
                 raise ValueError("backend 'c' needs the C kernel, which is not built here "
                                  "(pip install -e . builds it where a C compiler is found)")
-            self._kernel = ckernel.Kernel(self.data)
+            self._kernel = ckernel.Kernel(self.data, extrapolated=model.solver.extrapolate)
         s = model.solver
         self.coefficients = NewmarkCoefficients(s.dt, s.beta, s.gamma)
         self.iterations = s.iterations
+        self.extrapolate = s.extrapolate
+        # the numpy path's history for the extrapolated predictor: the state vectors and
+        # accelerations (body, hinge, platform) of the step before, and its dt
+        self._previous: tuple[Array, Array, Array, Array, float] | None = None
+        self._passes = 0
         self.names = output_names(self.data.n_branches)
         _check_solvable(self.data, self.coefficients.a1, static=False)
         self.reset()
@@ -295,6 +332,7 @@ class Simulation:
         """Static equilibrium at the base pose at t0, every body co-moving with the base."""
         self.time = t0
         self.step_count = 0
+        self._previous = None
         forces = self._forces(t0)
         if self._kernel is None:
             res = solve_static(self.data, self.base.pose(t0), forces,
@@ -308,6 +346,12 @@ class Simulation:
         self.last = res
         self.state = self._co_moving_state(res, t0)
         self.current_outputs = outputs_of(self.data, res, self.state.hinge[:, 1], forces)
+
+    @property
+    def passes(self) -> int:
+        """Linearisation passes the time steps have run since this simulation was made
+        (``passes / step_count`` is near 1 with the extrapolated predictor)."""
+        return self._kernel.passes if self._kernel is not None else self._passes
 
     def _forces(self, t: float) -> Array:
         f = np.asarray(self.actuator(t), dtype=float)
@@ -409,14 +453,27 @@ class Simulation:
         hinge_b, hinge_h = newmark_history(c, st.hinge[:, 0], st.hinge[:, 1], st.hinge[:, 2])
         plat_b, plat_h = newmark_history(c, *st.platform)
         hist = History(body_b, body_h, hinge_h, plat_b, plat_h)
-        body_p = newmark_predictor(c, *np.moveaxis(st.body, 1, 0))
-        hinge_p = newmark_predictor(c, *np.moveaxis(st.hinge, 1, 0))
-        est = Estimate(self.last.states, body_p[:, 3:], hinge_p[:, :3], hinge_p[:, 3:],
-                       newmark_predictor(c, *st.platform)[3:])
+        prev = self._previous
+        extrapolated = self.extrapolate and prev is not None and prev[4] == c.dt
+        if extrapolated:
+            assert prev is not None
+            body_p = extrapolated_predictor(c, *np.moveaxis(st.body, 1, 0), prev[1])
+            hinge_p = extrapolated_predictor(c, *np.moveaxis(st.hinge, 1, 0), prev[2])
+            plat_p = extrapolated_predictor(c, *st.platform, prev[3])
+            states = extrapolated_states(self.last.states, prev[0])
+        else:
+            body_p = newmark_predictor(c, *np.moveaxis(st.body, 1, 0))
+            hinge_p = newmark_predictor(c, *np.moveaxis(st.hinge, 1, 0))
+            plat_p = newmark_predictor(c, *st.platform)
+            states = self.last.states
+        est = Estimate(states, body_p[:, 3:], hinge_p[:, :3], hinge_p[:, 3:], plat_p[3:])
         pass_fn = _PASSES[self.transfer]
-        for _ in range(self.iterations):
-            res = pass_fn(self.data, est, hist, c.a0, c.a1, pose, forces)
-            est = _estimate_from(res)
+        res = pass_fn(self.data, est, hist, c.a0, c.a1, pose, forces)
+        passes = 1 if extrapolated and extrapolation_held(
+            res.states, self.last.states, prev[0]) else self.iterations   # type: ignore[index]
+        for _ in range(passes - 1):
+            res = pass_fn(self.data, _estimate_from(res), hist, c.a0, c.a1, pose, forces)
+        self._passes += passes
         if not (np.all(np.isfinite(res.hinge_u)) and np.all(np.isfinite(res.body_u))):
             raise SimulationError(f"non-finite state at t = {t_new:.6g} s: the solver "
                                   f"diverged (try a smaller dt or more iterations)")
@@ -427,6 +484,8 @@ class Simulation:
                               ("platform", plat_b, plat_h, res.platform_u)):
             v, a = newmark_update(c, u, b, h)
             getattr(new, name)[...] = np.stack([u, v, a], axis=-2)
+        self._previous = (self.last.states, st.body[:, 2].copy(), st.hinge[:, 2].copy(),
+                          st.platform[2].copy(), c.dt)
         self.state = new
         self.last = res
         self.time = t_new

@@ -159,7 +159,8 @@ def test_the_same_case_in_many_threads_gives_the_same_numbers() -> None:
 @pytest.mark.parametrize("pool", ["threads", "processes"])
 def test_failed_cases_are_recorded_and_the_rest_run(pool: str) -> None:
     short = MODEL.with_solver(t_end=0.01)
-    cases = [{"motor.k_axial": 5000.0}, {"excitation.amplitude": 100.0}, {},
+    cases = [{"motor.k_axial": 5000.0},
+             {"excitation.amplitude": 100.0, "excitation.frequency": 20.0}, {},
              {"excitation.amplitude": 50.0, "excitation.frequency": 20.0}]
     result = run_batch(cases, short, workers=2, pool=pool)
     assert result.errors[0] is None and result.errors[2] is None
