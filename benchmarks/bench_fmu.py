@@ -6,7 +6,12 @@ on each solver backend that runs here (c, numba, numpy), library and FMU on the 
 * library: ``Simulation(..., backend=b).advance(poses, forces)`` once per communication
   step with the poses at the ends of its internal steps (one compiled call per step on c
   and numba), the outputs read after each (``current_outputs`` and the platform's rates),
-  as a master of the library would;
+  as a master of the library would. Twice: with the motion's own poses, and with the
+  poses the FMU's cubic input curve gives between the same communication-point values
+  (computed before the timing by the slave's ``InputCurve``), which is the FMU's solver
+  work: the curve's acceleration jumps at every communication point, the hinges' loads
+  ring, the extrapolated predictor's test fails and steps run two passes (the passes per
+  step of each are printed). The ratio is taken against the second;
 * FMU: fmpy's FMI 2.0 wrapper (``FMU2Slave``) per communication step: ``setReal`` of the
   six base inputs, ``doStep``, ``getReal`` of every output; parameter ``backend`` = b.
 
@@ -97,9 +102,33 @@ def poses_of(n_comm: int, dt: float) -> np.ndarray:
     return np.array([motion.pose(t) for t in times]).reshape(n_comm, per, 6)
 
 
+def curve_poses(poses: np.ndarray, dt: float) -> np.ndarray:
+    """The poses the FMU's solver steps through: its cubic input curve (the slave's
+    InputCurve, from the motion's start pose and rates as fmu_loop sets them) between the
+    communication-point values poses[:, -1], sampled at the internal steps' ends."""
+    import importlib.util
+
+    from isolator_tmm.fmu_build import default_slave_source
+
+    spec = importlib.util.spec_from_file_location("isolator3upu_bench", default_slave_source())
+    assert spec is not None and spec.loader is not None
+    slave = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = slave   # dataclasses look their module up there
+    spec.loader.exec_module(slave)
+    motion = paper_base_motion()
+    curve = slave.InputCurve(0.0, motion.pose(0.0), motion.velocity(0.0),
+                             motion.acceleration(0.0), cubic=True)
+    per = poses.shape[1]
+    s = np.minimum(np.cumsum(np.full(per, dt)) / STEP, 1.0)
+    powers = s[:, None] ** slave._CUBIC_POWERS
+    return np.array([curve.advance((k + 1) * STEP, end, powers)
+                     for k, end in enumerate(poses[:, -1])])
+
+
 # ------------------------------------------------------------------------- the library
-def library(model: Any, backend: str, poses: np.ndarray) -> list[float]:
-    """Seconds of each communication step: advance, then the outputs read."""
+def library(model: Any, backend: str, poses: np.ndarray) -> tuple[list[float], float]:
+    """Seconds of each communication step (advance, then the outputs read), and the
+    linearisation passes per step."""
     sim = Simulation(model, paper_base_motion(), backend=backend)
     forces = np.zeros((poses.shape[1], model.branch_count))
     names = sim.names
@@ -111,7 +140,7 @@ def library(model: Any, backend: str, poses: np.ndarray) -> list[float]:
         [out[n] for n in names]  # noqa: B018  # what a master reads
         sim.state.platform[1:3].ravel().tolist()
         seconds.append(clock() - start)
-    return seconds
+    return seconds, sim.passes / sim.step_count
 
 
 # ----------------------------------------------------------------------------- the FMU
@@ -294,10 +323,12 @@ def worker(args: argparse.Namespace) -> dict[str, Any]:
     """One measurement in this process: per-step seconds of every run after a warm-up."""
     model = preset_model(args.model)
     poses = poses_of(args.steps, model.solver.dt)
-    if args.worker == "library":
+    if args.worker in ("library", "library-curve"):
+        if args.worker == "library-curve":
+            poses = curve_poses(poses, model.solver.dt)
         library(model, args.backend, poses[:2])  # the kernel loads (numba: or compiles)
         runs = [library(model, args.backend, poses) for _ in range(args.repeat)]
-        return {"seconds": [x for run in runs for x in run]}
+        return {"seconds": [x for run, _ in runs for x in run], "passes": runs[0][1]}
     if args.worker == "fmu":
         backend = args.backend
         fmu_loop(args.unzipdir, backend, poses[:2])  # the FMU imports its package
@@ -335,7 +366,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="comma-separated backends to compare (default: all that run "
                              "here, of c, numba, numpy)")
     # internal: one measurement in this process (see run_worker)
-    parser.add_argument("--worker", choices=("library", "fmu", "floor"), help=argparse.SUPPRESS)
+    parser.add_argument("--worker", choices=("library", "library-curve", "fmu", "floor"),
+                        help=argparse.SUPPRESS)
     parser.add_argument("--backend", help=argparse.SUPPRESS)
     parser.add_argument("--unzipdir", help=argparse.SUPPRESS)
     parser.add_argument("--outputs", type=int, help=argparse.SUPPRESS)
@@ -373,21 +405,25 @@ def main(argv: list[str] | None = None) -> int:
         for backend in backends:
             n = args.numpy_steps if backend == "numpy" else args.steps
             lib: dict[str, Any] = {}
+            exact: dict[str, Any] = {}
             fmu: dict[str, Any] = {}
             for _ in range(args.rounds):
-                got = run_worker("library", args, backend=backend, steps=n)["seconds"]
-                if not lib or min(got) < lib["min"]:
-                    lib = {"min": min(got), "median": float(np.median(got))}
+                for kind, best in (("library", exact), ("library-curve", lib)):
+                    got = run_worker(kind, args, backend=backend, steps=n)
+                    if not best or min(got["seconds"]) < best["min"]:
+                        best.update(min=min(got["seconds"]),
+                                    median=float(np.median(got["seconds"])),
+                                    passes=got["passes"])
                 res = run_worker("fmu", args, backend=backend, steps=n, unzipdir=unzipdir)
                 if not fmu or min(res["seconds"]) < fmu["min"]:
                     fmu = {"min": min(res["seconds"]),
                            "median": float(np.median(res["seconds"])), "parts": res["parts"]}
-            rows.append((backend, n, lib, fmu))
+            rows.append((backend, n, lib, fmu, exact))
         floor = run_worker("floor", args, outputs=n_out, tmp=tmp, steps=1)
     us = 1e6
     print(f"{'backend':8s} {'steps':>6s} {'library':>18s} {'FMU':>18s} {'ratio':>6s}"
           f"   FMU parts, minima (us): fmpy+FMI, slave Python, solver")
-    for backend, n, lib, fmu in rows:
+    for backend, n, lib, fmu, _ in rows:
         parts = fmu["parts"]
         print(f"{backend:8s} {n:6d} {lib['min'] * us:8.1f} ({lib['median'] * us:7.1f})"
               f" {fmu['min'] * us:8.1f} ({fmu['median'] * us:7.1f}) "
@@ -395,7 +431,12 @@ def main(argv: list[str] | None = None) -> int:
               f"{parts['slave'] * us:8.1f} {parts['solver'] * us:10.1f}")
     print(f"empty doStep FMU (same variables): setReal(6) + doStep + getReal(all) "
           f"{floor['step'] * us:.1f} us, doStep alone {floor['doStep'] * us:.1f} us")
-    for backend, _, lib, fmu in rows:
+    print("library on the FMU's input curve (above) and on the motion's own poses; "
+          "linearisation passes per step")
+    for backend, _, lib, _, exact in rows:
+        print(f"{backend:8s} curve {lib['min'] * us:8.1f} us, {lib['passes']:.3f} passes; "
+              f"motion {exact['min'] * us:8.1f} us, {exact['passes']:.3f} passes")
+    for backend, _, lib, fmu, _ in rows:
         ratio = fmu["min"] / lib["min"]
         print(f"{backend}: FMU overhead {100 * (ratio - 1):+.1f} %, floor "
               f"{100 * floor['step'] / lib['min']:.1f} % of the library's step; target "

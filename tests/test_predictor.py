@@ -2,24 +2,25 @@
 
 The first pass of a step linearises about the state vectors extrapolated from the last
 two steps and about Newmark's positions with the acceleration extrapolated likewise; where
-that extrapolation held (simulation.extrapolation_held), the pass ends the step, and
-elsewhere (the start, a kink of an input, a change of dt) the step runs ``iterations``
-passes as the Newmark predictor does. The checks: the predictor's formula in closed form;
-the test on made-up sequences; and, over whole runs, the answer against the converged
-implicit step (four passes about Newmark's predictor, which the extrapolation does not
-enter), the three backends against each other, and where the extra passes come in.
+that held and the passes converge fast (simulation.single_pass), the pass ends the step,
+and elsewhere (the start, a kink of an input, a change of dt, a violent motion, and every
+17th step, which measures the convergence again) the step runs ``iterations`` passes. The
+checks: the predictor's formula in closed form; the tests on made-up sequences; and, over
+whole runs, the answer against the converged implicit step (eight or four passes about
+Newmark's predictor, which the extrapolation does not enter), the three backends against
+each other, and where the extra passes come in.
 
 Measured against the converged step, 0.2 s at dt = 1e-4 s, fraction of each output's
 peak-to-peak (the two passes of the Newmark predictor, the default before, in brackets):
 
-    3-UPU    positions 2.6e-12 (3.8e-12), rx, ry 1.2e-9 (1.2e-9), rz 9.0e-8 (8.8e-8; its
-             range is 3e-7 rad), strokes 4.0e-11 (5.5e-11), forces 2.8e-10 (2.9e-10),
-             1.06 passes per step
-    hexapod  positions 5.2e-12 (7.1e-12), rx, ry 3.2e-11 (5.6e-11), rz 1.8e-8 (2.4e-9),
-             strokes 1.0e-10 (1.0e-10), forces 3.9e-10 (2.6e-10), 1.04 passes per step
+    3-UPU    positions 2.9e-12 (3.8e-12), rx, ry 1.1e-9 (1.2e-9), rz 8.6e-8 (8.8e-8; its
+             range is 3e-7 rad), strokes 3.8e-11 (5.5e-11), forces 2.4e-10 (2.9e-10),
+             1.11 passes per step (1.07 over 1 s)
+    hexapod  positions 7.9e-12 (7.1e-12), rx, ry 6.5e-11 (5.6e-11), rz 1.7e-8 (2.4e-9),
+             strokes 1.1e-10 (1.0e-10), forces 3.4e-10 (2.6e-10), 1.10 passes per step
 
-and the three backends differ from each other by up to 4e-11 (positions), 1.2e-9 (rx, ry),
-1.3e-7 (rz), 6e-11 (strokes) and 5e-10 (forces) over 0.02 s. The tolerances are ten times
+and the three backends differ from each other by up to 4e-11 (positions), 1.3e-9 (rx, ry),
+1.1e-7 (rz), 6e-11 (strokes) and 6e-10 (forces) over 0.02 s. The tolerances are ten times
 the largest of these, and for the backends ten times more again (positions over 0.02 s
 span less).
 """
@@ -30,9 +31,10 @@ import numpy as np
 import pytest
 from backend_cases import relative_differences
 
+from isolator_tmm.batch import case_setup
 from isolator_tmm.description import preset_model
 from isolator_tmm.excitation import paper_base_motion
-from isolator_tmm.kernel_data import EXTRAPOLATION_RATIO
+from isolator_tmm.kernel_data import CONTRACTION_LIMIT, EXTRAPOLATION_RATIO, PROBE_STEPS
 from isolator_tmm.model import IsolatorModel
 from isolator_tmm.newmark import (
     NewmarkCoefficients,
@@ -42,9 +44,11 @@ from isolator_tmm.newmark import (
 )
 from isolator_tmm.simulation import (
     Simulation,
+    contraction,
     default_backend,
     extrapolated_states,
-    extrapolation_held,
+    pass_corrections,
+    single_pass,
 )
 
 TOLERANCE = {"platform_x": 5e-11, "platform_y": 5e-11, "platform_z": 5e-11,
@@ -78,32 +82,66 @@ def _sequence(shape: tuple[int, ...] = (2, 3, 13)) -> tuple[np.ndarray, np.ndarr
     return z0, rng.normal(size=shape)
 
 
-def test_extrapolation_holds_on_a_line_and_not_at_a_kink() -> None:
+def _per_quantity(a: np.ndarray) -> np.ndarray:
+    return np.nanmax(np.abs(a[..., :12]).reshape(-1, 4, 3), axis=(0, 2))
+
+
+def test_pass_corrections_per_quantity() -> None:
     z0, step = _sequence()
     z_prev = z0 - step
     np.testing.assert_allclose(extrapolated_states(z0, z_prev), z0 + step, rtol=1e-15,
                                atol=1e-15)
-    assert extrapolation_held(z0 + step, z0, z_prev)
-    # a curvature of a few per cent of the step, as a smooth motion gives at this dt
-    assert extrapolation_held(z0 + 1.05 * step, z0, z_prev)
-    # the step halves: the second difference is as large as the change
-    assert not extrapolation_held(z0 + 0.5 * step, z0, z_prev)
-    # one quantity's kink is enough: the loads q (entries 9-11) of one point reverse
+    z1 = z0 + 1.05 * step
+    masked = step.copy()
+    masked[np.isnan(z0)] = np.nan    # what lies past a short branch takes no part
+    err, change = pass_corrections(z1, z0, z_prev)
+    np.testing.assert_allclose(err, _per_quantity(0.05 * masked), rtol=1e-12)
+    np.testing.assert_allclose(change, _per_quantity(1.05 * masked), rtol=1e-12)
+    # about the last step's states the correction is the whole change
+    lagged, _ = pass_corrections(z1, z0, None)
+    np.testing.assert_allclose(lagged, change, rtol=1e-15)
+
+
+def test_contraction_is_the_second_change_over_the_first() -> None:
+    z1, step = _sequence()
+    err = _per_quantity(step)
+    z2 = z1.copy()
+    z2[0, 0, 6] += 1e-3 * err[2]           # one moment entry: m's ratio 1e-3
+    assert contraction(z2, z1, err) == pytest.approx(1e-3, rel=1e-9)
+    assert contraction(z1, z1, err) == 0.0
+    assert contraction(z2, z1, np.zeros(4)) == np.inf
+
+
+def test_single_pass_needs_all_three_tests() -> None:
+    z0, step = _sequence()
+    err, change = pass_corrections(z0 + 1.05 * step, z0, z0 - step)
+    good = 0.1 * CONTRACTION_LIMIT
+    assert single_pass(err, change, good, 0)
+    assert single_pass(err, change, good, PROBE_STEPS - 1)
+    assert not single_pass(err, change, good, PROBE_STEPS)            # measure again
+    assert not single_pass(err, change, 10.0 * CONTRACTION_LIMIT, 0)  # slow passes
+    assert not single_pass(err, change, np.inf, 0)                    # never measured
+    # one quantity's kink is enough: the loads q of one point reverse
     z1 = z0 + step
     z1[0, 1, 9:12] = z0[0, 1, 9:12] - step[0, 1, 9:12]
-    assert not extrapolation_held(z1, z0, z_prev)
+    err, change = pass_corrections(z1, z0, z0 - step)
+    assert err[3] > EXTRAPOLATION_RATIO * change[3]
+    assert not single_pass(err, change, good, 0)
     # at rest nothing changes, and nothing is off
-    assert extrapolation_held(z0, z0, z0)
+    err, change = pass_corrections(z0, z0, z0)
+    assert single_pass(err, change, good, 0)
 
 
 def test_the_ratio_is_the_kernels() -> None:
-    """ckernel.c defines the ratio again (as EXTRAPOLATION_RATIO); the two must agree."""
+    """ckernel.c defines the tests' constants again; they must agree."""
     from pathlib import Path
 
     import isolator_tmm
 
     source = (Path(isolator_tmm.__file__).parent / "ckernel.c").read_text()
-    assert f"#define EXTRAPOLATION_RATIO {EXTRAPOLATION_RATIO}\n" in source
+    for name, value in (("EXTRAPOLATION_RATIO", EXTRAPOLATION_RATIO),
+                        ("CONTRACTION_LIMIT", CONTRACTION_LIMIT), ("PROBE_STEPS", PROBE_STEPS)):
+        assert f"#define {name} {value}\n" in source, name
 
 
 # ---------------------------------------------------------------------- whole runs
@@ -118,7 +156,7 @@ def test_the_answer_is_the_converged_step(preset: str) -> None:
     model = preset_model(preset).with_solver(t_end=0.2, output_interval=1e-4)
     sim, res = _run(model)
     _, converged = _run(model.with_solver(extrapolate=False, iterations=4))
-    assert sim.passes < 1.1 * sim.step_count     # one pass nearly everywhere
+    assert sim.passes < 1.2 * sim.step_count     # one pass nearly everywhere
     for name, rel in relative_differences(res, converged).items():   # type: ignore[arg-type]
         assert rel < _tolerance(name), (name, rel)
 
@@ -159,14 +197,40 @@ def test_a_jump_of_an_input_brings_the_passes_back() -> None:
 
 def test_a_new_dt_starts_from_the_newmark_predictor() -> None:
     """The extrapolation assumes steps of one dt: a step of another runs ``iterations``
-    passes, and the next of that dt may end after one again."""
+    passes."""
     sim = Simulation(IsolatorModel(), paper_base_motion())
     for _ in range(300):
         sim.step()
     before = sim.passes
-    sim.step()
-    assert sim.passes == before + 1                  # settled: one pass
     sim.step(dt=2e-4)
-    assert sim.passes == before + 1 + sim.iterations
-    sim.step(dt=2e-4)
-    assert sim.passes == before + 2 + sim.iterations
+    assert sim.passes == before + sim.iterations
+
+
+def test_a_violent_motion_is_no_further_off_than_with_two_passes() -> None:
+    """A case of the batch benchmark near the edge of the workspace (soft, lightly damped
+    motor near resonance; the platform sinks by half its height), where the passes converge
+    slowly (contraction up to 1) and single passes about the extrapolation went unstable
+    before the contraction test: the run ends, and it is as close to the converged step
+    (eight passes) as the two passes of the Newmark predictor are (measured: positions
+    1.5e-4 against 3.3e-4, rotations 6.7e-3 against 7.4e-3, forces 9.4e-5 against 2.6e-4)."""
+    case = {"motor.k_axial": 14814.2, "motor.c_axial": 4.3095,
+            "lower_hinge.k_rotation[0]": 7.9743, "excitation.amplitude": 0.0079554,
+            "excitation.frequency": 19.1049}
+    runs = {}
+    for label, solver in (("converged", {"extrapolate": False, "iterations": 8}),
+                          ("newmark", {"extrapolate": False}), ("extrapolated", {})):
+        model, base = case_setup(case, IsolatorModel().with_solver(output_interval=1e-4,
+                                                                   **solver))
+        sim = Simulation(model, base)
+        runs[label] = sim.run()
+        if label == "extrapolated":
+            assert sim.passes > 1.2 * sim.step_count
+    groups = {"positions": ("platform_x", "platform_y", "platform_z"),
+              "rotations": ("platform_rx", "platform_ry", "platform_rz"),
+              "strokes": tuple(f"branch{i}_stroke" for i in (1, 2, 3)),
+              "forces": tuple(f"branch{i}_force" for i in (1, 2, 3))}
+    off = {label: relative_differences(runs[label], runs["converged"])  # type: ignore[arg-type]
+           for label in ("newmark", "extrapolated")}
+    for group, names in groups.items():
+        worst = {label: max(d[n] for n in names) for label, d in off.items()}
+        assert worst["extrapolated"] < 1.5 * worst["newmark"], (group, worst)
