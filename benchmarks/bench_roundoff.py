@@ -14,7 +14,8 @@ the branch matrices) and the Riccati sweep (not on C, which has the plain one on
 A second table compares, with 4 passes about Newmark's predictor (the converged step; C
 backend, the same window and measure), 1, 2 and 3 such passes and the default, the
 extrapolated predictor with its single pass where the extrapolation held: how many
-passes the answer needs, against the floor above.
+passes the answer needs, against the floor above; and the default against the default
+before it (two passes about Newmark's predictor).
 """
 
 from __future__ import annotations
@@ -87,6 +88,9 @@ def main() -> None:
     a = sim.run().as_array()
     print(_row(f"{'extrapolated':18s}", names, ref, a,
                f"{sim.passes / sim.step_count:.3f} passes per step"), flush=True)
+    # the default against the default before it, the Newmark predictor's two passes
+    _, before = _run(newmark.with_solver(iterations=2), "c", "plain", 0.01)
+    print(_row(f"{'extrap. vs nm 2':18s}", names, before, a), flush=True)
 
 
 if __name__ == "__main__":

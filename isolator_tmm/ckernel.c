@@ -28,14 +28,11 @@
  * counted in the work arrays, so that the answer does not depend on how the steps are
  * split into calls */
 #define RESCALE_STEPS 256
-/* the extrapolated predictor's tests (simulation.single_pass): the largest second
- * difference of each quantity of the state vectors against its largest change in the step,
- * and the last measured contraction of the passes; and the steps between two measurements */
-#ifndef EXTRAPOLATION_RATIO
-#define EXTRAPOLATION_RATIO 0.1
-#endif
-#define CONTRACTION_LIMIT 0.01
-#define PROBE_STEPS 16
+/* the extrapolated predictor's test (extrapolation_held): the largest second difference of
+ * each quantity of the state vectors against its largest change in the step; and the
+ * steps in a row it must have held before a step ends after one pass (kernel_data.py) */
+#define EXTRAPOLATION_RATIO 0.02
+#define HELD_STEPS 256
 
 /* reduced alignment: numpy guarantees 8 bytes, not 64 */
 typedef double v8 __attribute__((vector_size(64), aligned(8)));
@@ -669,46 +666,21 @@ static void extrapolate_states(tmm_t *w) {
     for (int64_t i = 0; i < ns; i++) z1[i] = 2.0 * z0[i] - zp[i];
 }
 
-/* simulation.pass_corrections: for each quantity of z (r, theta, m, q) over all points,
- * the largest change of the first pass from its estimate (z_1 - 2 z_0 + z_prev about the
- * extrapolated states, z_1 - z_0 about the last step's) and the largest change z_1 - z_0 of
- * the step. NaN entries (past a short branch) take no part. */
-static void pass_corrections(const tmm_t *w, int extrapolated, double err[4], double step[4]) {
+/* simulation.extrapolation_held: whether the pass about the extrapolated states may end
+ * the step. For each quantity of z (r, theta, m, q) over all points, the largest second
+ * difference z_1 - 2 z_0 + z_prev (the extrapolation's error) must be at most
+ * EXTRAPOLATION_RATIO times the largest change z_1 - z_0 of the step. NaN entries (past a
+ * short branch) take no part. */
+static int extrapolation_held(const tmm_t *w) {
     int64_t cells = w->n * w->points, ns = cells * 13;
     const double *z0 = w->states, *z1 = w->states + ns, *zp = w->states + 2 * ns;
-    for (int g = 0; g < 4; g++) err[g] = step[g] = 0.0;
+    double err[4] = {0, 0, 0, 0}, step[4] = {0, 0, 0, 0};
     for (int64_t c = 0; c < cells; c++)
         for (int i = 0; i < 12; i++) {
             int64_t k = 13 * c + i;
-            double d = z1[k] - z0[k];
-            double e = extrapolated ? d - (z0[k] - zp[k]) : d;
-            err[i / 3] = maxd(err[i / 3], fabs(e));
-            step[i / 3] = maxd(step[i / 3], fabs(d));
+            err[i / 3] = maxd(err[i / 3], fabs(z1[k] - 2.0 * z0[k] + zp[k]));
+            step[i / 3] = maxd(step[i / 3], fabs(z1[k] - z0[k]));
         }
-}
-
-/* simulation.contraction: the largest ratio, over the quantities, of the second pass's
- * change (z_1 now against z_first, the first pass's states) to the first's (err) */
-static double contraction(const tmm_t *w, const double *z_first, const double err[4]) {
-    int64_t cells = w->n * w->points, ns = cells * 13;
-    const double *z1 = w->states + ns;
-    double d2[4] = {0, 0, 0, 0}, worst = 0.0;
-    for (int64_t c = 0; c < cells; c++)
-        for (int i = 0; i < 12; i++) {
-            int64_t k = 13 * c + i;
-            d2[i / 3] = maxd(d2[i / 3], fabs(z1[k] - z_first[k]));
-        }
-    for (int g = 0; g < 4; g++)
-        if (d2[g] > 0.0) worst = maxd(worst, err[g] > 0.0 ? d2[g] / err[g] : INFINITY);
-    return worst;
-}
-
-/* simulation.single_pass: whether the first pass about the extrapolated states ends the
- * step: the extrapolation held (each quantity's err at most EXTRAPOLATION_RATIO of its
- * step), the passes contracted well when last measured, and that was at most PROBE_STEPS
- * steps ago */
-static int single_pass(const tmm_t *w, const double err[4], const double step[4]) {
-    if (!(w->history[3] <= CONTRACTION_LIMIT) || w->history[4] >= PROBE_STEPS) return 0;
     for (int g = 0; g < 4; g++)
         if (!(err[g] <= EXTRAPOLATION_RATIO * step[g])) return 0;
     return 1;
@@ -781,26 +753,14 @@ int tmm_run_steps(tmm_t *w, double *bodies, double *hinges, double *platform, do
         if (rescale) *w->scaled_steps = 0;
         *w->scaled_steps += 1;
         pass(w, extrapolated, 1, a0, a1, pose, force, rescale);
-        int64_t passes = iterations;
-        if (w->predictor == EXTRAPOLATED && iterations > 1) {
-            double err[4], change[4];
-            pass_corrections(w, extrapolated, err, change);
-            if (extrapolated && single_pass(w, err, change)) {
-                passes = 1;
-                w->history[4] += 1.0;
-            } else {
-                /* the step before is not needed any more: its buffer keeps the first
-                 * pass's states, for the contraction of the second */
-                double *z_first = w->states + 2 * ns;
-                memcpy(z_first, w->states + ns, sizeof(double) * ns);
-                pass(w, 1, 1, a0, a1, pose, force, 0);
-                w->history[3] = contraction(w, z_first, err);
-                w->history[4] = 0.0;
-                for (int64_t it = 2; it < passes; it++) pass(w, 1, 1, a0, a1, pose, force, 0);
-            }
-        } else {
-            for (int64_t it = 1; it < passes; it++) pass(w, 1, 1, a0, a1, pose, force, 0);
-        }
+        /* one pass once the extrapolation has held for HELD_STEPS steps in a row: a run
+         * that switched between one pass and two at every other step would carry the
+         * single pass's error into the accelerations (a0 times it) as jumps, which the
+         * trapezoidal rule keeps ringing */
+        int held = extrapolated && extrapolation_held(w);
+        w->history[3] = held ? w->history[3] + 1.0 : 0.0;
+        int64_t passes = held && w->history[3] > HELD_STEPS ? 1 : iterations;
+        for (int64_t it = 1; it < passes; it++) pass(w, 1, 1, a0, a1, pose, force, 0);
         w->history[2] += (double)passes;
         /* a NaN or infinity anywhere makes the sum non-finite (inf - inf is NaN): one
          * test instead of one per value */

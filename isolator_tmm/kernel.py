@@ -40,16 +40,15 @@ from numpy.typing import NDArray
 
 from .assembly import AssemblyData, Estimate, History, PassResult
 from .kernel_data import (  # noqa: F401  (re-exported: the kernel's public names)
-    CONTRACTION_LIMIT,
     EXTRAPOLATED,
     EXTRAPOLATION_RATIO,
+    HELD_STEPS,
     LEFT_WORKSPACE,
     NEWMARK,
     NON_FINITE,
     NOT_CONVERGED,
     OK,
     PLAIN,
-    PROBE_STEPS,
     RICCATI,
     KernelBase,
     KernelModel,
@@ -111,12 +110,12 @@ class Workspace(NamedTuple):
     ric_mf: Array     # (n, points, 6) U_fx e_k + u_f, the affine part of f_(k+1)
     ric_f: Array      # (6,) scratch load vector of the back sweep
     # the extrapolated predictor: accelerations a step back, and
-    # history = (steps held, 0 or 1; their dt; linearisation passes run; the contraction of
-    # the passes last measured; steps since)
+    # history = (steps held, 0 or 1; their dt; linearisation passes run; steps in a row the
+    # extrapolation held)
     body_a: Array     # (B, 6)
     hinge_a: Array    # (H, 6)
     platform_a: Array  # (6,)
-    history: Array    # (5,)
+    history: Array    # (4,)
 
 
 def workspace(data: AssemblyData) -> Workspace:
@@ -134,7 +133,7 @@ def workspace(data: AssemblyData) -> Workspace:
         np.zeros((nh, 6)), np.zeros((nh, 6)), np.zeros(6), np.zeros(6),
         np.zeros(2 * n + 9), np.zeros((n, points, 6, 6)),
         np.zeros((n, points, 6), dtype=np.int64), np.zeros((n, points, 6)), np.zeros(6),
-        np.zeros((nb, 6)), np.zeros((nh, 6)), np.zeros(6), np.zeros(5))
+        np.zeros((nb, 6)), np.zeros((nh, 6)), np.zeros(6), np.zeros(4))
 
 
 # ------------------------------------------------------------- 3-vectors and 3 x 3
@@ -977,48 +976,22 @@ def _extrapolate_states(ws: Workspace) -> None:
 
 
 @_jit
-def _pass_corrections(ws: Workspace, extrapolated: bool, err: Array, step: Array) -> None:
-    """simulation.pass_corrections on the state buffers (1: the first pass, 0: the last
-    step, 2: the step before): err, step (4,) per quantity r, theta, m, q."""
-    err[:] = 0.0
-    step[:] = 0.0
+def _extrapolation_held(ws: Workspace) -> bool:
+    """simulation.extrapolation_held on the state buffers (1: the pass, 0: the last step,
+    2: the step before)."""
+    err = np.zeros(4)
+    step = np.zeros(4)
     z0, z1, zp = ws.states[0], ws.states[1], ws.states[2]
     for j in range(z0.shape[0]):
         for p in range(z0.shape[1]):
             for i in range(12):
-                d = z1[j, p, i] - z0[j, p, i]
-                e = d - (z0[j, p, i] - zp[j, p, i]) if extrapolated else d
+                e = abs(z1[j, p, i] - 2.0 * z0[j, p, i] + zp[j, p, i])
+                d = abs(z1[j, p, i] - z0[j, p, i])
                 # comparisons, as C's maxd: NaN (past a short branch) takes no part
-                if abs(e) > err[i // 3]:
-                    err[i // 3] = abs(e)
-                if abs(d) > step[i // 3]:
-                    step[i // 3] = abs(d)
-
-
-@_jit
-def _contraction(ws: Workspace, z_first: Array, err: Array) -> float:
-    """simulation.contraction: the second pass's change (buffer 1 against z_first) over
-    the first's, the largest over the quantities."""
-    d2 = np.zeros(4)
-    z1 = ws.states[1]
-    for j in range(z1.shape[0]):
-        for p in range(z1.shape[1]):
-            for i in range(12):
-                d = abs(z1[j, p, i] - z_first[j, p, i])
-                if d > d2[i // 3]:
-                    d2[i // 3] = d
-    worst = 0.0
-    for g in range(4):
-        if d2[g] > 0.0:
-            worst = max(worst, d2[g] / err[g] if err[g] > 0.0 else math.inf)
-    return worst
-
-
-@_jit
-def _single_pass(ws: Workspace, err: Array, step: Array) -> bool:
-    """simulation.single_pass on the kernel's history (ws.history[3:5])."""
-    if not ws.history[3] <= CONTRACTION_LIMIT or ws.history[4] >= PROBE_STEPS:
-        return False
+                if e > err[i // 3]:
+                    err[i // 3] = e
+                if d > step[i // 3]:
+                    step[i // 3] = d
     for g in range(4):
         if not err[g] <= EXTRAPOLATION_RATIO * step[g]:
             return False
@@ -1075,7 +1048,6 @@ def _run_steps(mdl: KernelModel, ws: Workspace, body: Array, hinge: Array, platf
     a1 = gamma / (beta * dt)
     _set_compliance(mdl, ws, a1)
     nb, nh = body.shape[0], hinge.shape[0]
-    err, change = np.zeros(4), np.zeros(4)
     for step in range(poses.shape[0]):
         # the extrapolated predictor needs the step before, taken at the same dt
         extrapolated = (mdl.predictor == EXTRAPOLATED and ws.history[0] >= 1.0
@@ -1098,24 +1070,13 @@ def _run_steps(mdl: KernelModel, ws: Workspace, body: Array, hinge: Array, platf
             _extrapolate_states(ws)
         pose, force = poses[step], forces[step]
         _pass(mdl, ws, 1 if extrapolated else 0, 1, a0, a1, pose, force, True)
-        passes = iterations
-        if mdl.predictor == EXTRAPOLATED and iterations > 1:
-            _pass_corrections(ws, extrapolated, err, change)
-            if extrapolated and _single_pass(ws, err, change):
-                passes = 1
-                ws.history[4] += 1.0
-            else:
-                # the step before is not needed any more: its buffer keeps the first
-                # pass's states, for the contraction of the second
-                ws.states[2] = ws.states[1]
-                _pass(mdl, ws, 1, 1, a0, a1, pose, force, False)
-                ws.history[3] = _contraction(ws, ws.states[2], err)
-                ws.history[4] = 0.0
-                for _ in range(passes - 2):
-                    _pass(mdl, ws, 1, 1, a0, a1, pose, force, False)
-        else:
-            for _ in range(passes - 1):
-                _pass(mdl, ws, 1, 1, a0, a1, pose, force, False)
+        # one pass once the extrapolation has held for HELD_STEPS steps in a row (see
+        # ckernel.c)
+        held = extrapolated and _extrapolation_held(ws)
+        ws.history[3] = ws.history[3] + 1.0 if held else 0.0
+        passes = 1 if held and ws.history[3] > HELD_STEPS else iterations
+        for _ in range(passes - 1):
+            _pass(mdl, ws, 1, 1, a0, a1, pose, force, False)
         ws.history[2] += passes
         finite = True
         for hn in range(nh):

@@ -22,12 +22,10 @@ OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED = 0, 1, 2, 3
 PLAIN, RICCATI = 0, 1
 # KernelModel.predictor: the first pass's linearisation point (simulation.PREDICTORS)
 NEWMARK, EXTRAPOLATED = 0, 1
-# the extrapolated predictor's tests (simulation.single_pass); ckernel.c defines the same:
-# the largest second difference of a quantity of z against its change in the step, the
-# largest contraction of the passes, and the steps after which it is measured again
-EXTRAPOLATION_RATIO = 0.1
-CONTRACTION_LIMIT = 0.01
-PROBE_STEPS = 16
+# the extrapolated predictor's test (simulation.extrapolation_held) and the steps in a row it
+# must have held before a step ends after one pass; ckernel.c defines the same
+EXTRAPOLATION_RATIO = 0.02
+HELD_STEPS = 256
 
 
 class KernelModel(NamedTuple):

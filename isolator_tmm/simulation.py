@@ -15,7 +15,6 @@ takes the model and transfer.
 from __future__ import annotations
 
 import importlib
-import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,7 +32,7 @@ from .excitation import (
     constant_forces,
     paper_base_motion,
 )
-from .kernel_data import CONTRACTION_LIMIT, EXTRAPOLATION_RATIO, PROBE_STEPS
+from .kernel_data import EXTRAPOLATION_RATIO, HELD_STEPS
 from .layout import Layout, build_layout, output_names
 from .model import IsolatorModel
 from .newmark import (
@@ -213,51 +212,29 @@ def extrapolated_states(z0: Array, z_prev: Array) -> Array:
     return 2.0 * z0 - z_prev
 
 
-def pass_corrections(z1: Array, z0: Array, z_prev: Array | None) -> tuple[Array, Array]:
-    """(err, step), each (4,): for each quantity of the state vectors (r, theta, m, q), the
-    largest change of a step's first pass from its linearisation point and the largest
-    change of the step.
+def extrapolation_held(z1: Array, z0: Array, z_prev: Array,
+                       ratio: float = EXTRAPOLATION_RATIO) -> bool:
+    """Whether the extrapolation a step's first pass linearised about held.
 
-    z1, z0, z_prev (n, points, 13): the first pass's state vectors and those of the last
-    two steps; the point was :func:`extrapolated_states` (z_prev given) or z0 (None). NaN
-    entries (past a short branch) take no part.
+    z1, z0, z_prev (n, points, 13): the pass's state vectors and those of the last two
+    steps. For each quantity (r, theta, m, q) over all points, the extrapolation's error
+    z1 - 2 z0 + z_prev must be at most ``ratio`` (0.02) times the step's change z1 - z0
+    (largest entries; NaN past a short branch takes no part). On a smooth motion the
+    ratio is of order omega dt (below 0.02 on the paper's case); a kink of an input (the
+    start, a jump of an input or of its slope, an FMU's communication point), a motion
+    near the edge of the workspace or one driven hard near a resonance break it. A step
+    ends after that one pass once the test has held for HELD_STEPS (256) steps in a row;
+    one that switched between one pass and two at every other step would carry the single
+    pass's error into the accelerations (a0 times it) as jumps, which the trapezoidal rule
+    keeps ringing (measured: 1e-4 of a range off in a case that two passes put at 2e-9).
     """
-    step = np.abs(z1[..., :12] - z0[..., :12])
-    est = z0 if z_prev is None else extrapolated_states(z0, z_prev)
-    err = np.abs(z1[..., :12] - est[..., :12])
-
-    def per_quantity(a: Array) -> Array:
-        return np.nanmax(a.reshape(-1, 4, 3), axis=(0, 2), initial=0.0)
-
-    return per_quantity(err), per_quantity(step)
-
-
-def contraction(z2: Array, z1: Array, err: Array) -> float:
-    """How much the second pass changed the states (z2 against the first pass's z1) against
-    how much the first did (err of :func:`pass_corrections`): the largest ratio over the
-    quantities, the passes' rate of convergence."""
-    d2 = np.nanmax(np.abs(z2[..., :12] - z1[..., :12]).reshape(-1, 4, 3), axis=(0, 2),
-                   initial=0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratios = np.where(d2 > 0.0, np.where(err > 0.0, d2 / err, np.inf), 0.0)
-    return float(ratios.max())
-
-
-def single_pass(err: Array, step: Array, last_contraction: float, steps_since: int) -> bool:
-    """Whether a first pass about :func:`extrapolated_states` may end the step.
-
-    Three tests. The extrapolation held: each quantity's err at most EXTRAPOLATION_RATIO
-    (0.1) of its step; on a smooth motion the ratio is of order omega dt, while a kink of an
-    input (a start, a jump of an input or of its slope, an FMU's communication point)
-    breaks it. The passes converge fast: their contraction, measured on the last step that
-    ran two, is at most CONTRACTION_LIMIT (0.01; 1e-9..1e-3 on the paper's case, up to 1 in
-    a violent case near the edge of the workspace, where a single pass would go unstable).
-    And that measure is recent: at most PROBE_STEPS (16) steps old, so every 17th step
-    runs two passes.
-    """
-    if not last_contraction <= CONTRACTION_LIMIT or steps_since >= PROBE_STEPS:
-        return False
-    return bool(np.all(err <= EXTRAPOLATION_RATIO * step))
+    for g in range(4):
+        cols = slice(3 * g, 3 * g + 3)
+        err = np.nan_to_num(np.abs(z1[..., cols] - 2.0 * z0[..., cols] + z_prev[..., cols]))
+        step = np.nan_to_num(np.abs(z1[..., cols] - z0[..., cols]))
+        if not err.max(initial=0.0) <= ratio * step.max(initial=0.0):
+            return False
+    return True
 
 
 def outputs_of(data: AssemblyData, res: PassResult, hinge_v: Array,
@@ -352,9 +329,7 @@ class Simulation:
         # accelerations (body, hinge, platform) of the step before, and its dt
         self._previous: tuple[Array, Array, Array, Array, float] | None = None
         self._passes = 0
-        # the contraction of the passes last measured, and the steps since (single_pass)
-        self._contraction = math.inf
-        self._since_contraction = 0
+        self._held = 0      # steps in a row the extrapolation held
         self.names = output_names(self.data.n_branches)
         _check_solvable(self.data, self.coefficients.a1, static=False)
         self.reset()
@@ -501,25 +476,12 @@ class Simulation:
         est = Estimate(states, body_p[:, 3:], hinge_p[:, :3], hinge_p[:, 3:], plat_p[3:])
         pass_fn = _PASSES[self.transfer]
         res = pass_fn(self.data, est, hist, c.a0, c.a1, pose, forces)
-        passes = self.iterations
-        if self.extrapolate and passes > 1:
-            err, change = pass_corrections(res.states, self.last.states,
-                                           prev[0] if extrapolated else None)  # type: ignore[index]
-            if extrapolated and single_pass(err, change, self._contraction,
-                                            self._since_contraction):
-                passes = 1
-                self._since_contraction += 1
-            else:
-                first = res.states
-                res = pass_fn(self.data, _estimate_from(res), hist, c.a0, c.a1, pose, forces)
-                self._contraction = contraction(res.states, first, err)
-                self._since_contraction = 0
-                for _ in range(passes - 2):
-                    res = pass_fn(self.data, _estimate_from(res), hist, c.a0, c.a1, pose,
-                                  forces)
-        else:
-            for _ in range(passes - 1):
-                res = pass_fn(self.data, _estimate_from(res), hist, c.a0, c.a1, pose, forces)
+        held = extrapolated and extrapolation_held(res.states, self.last.states,
+                                                   prev[0])   # type: ignore[index]
+        self._held = self._held + 1 if held else 0
+        passes = 1 if held and self._held > HELD_STEPS else self.iterations
+        for _ in range(passes - 1):
+            res = pass_fn(self.data, _estimate_from(res), hist, c.a0, c.a1, pose, forces)
         self._passes += passes
         if not (np.all(np.isfinite(res.hinge_u)) and np.all(np.isfinite(res.body_u))):
             raise SimulationError(f"non-finite state at t = {t_new:.6g} s: the solver "

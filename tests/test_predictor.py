@@ -1,28 +1,27 @@
 """The extrapolated predictor (``solver.extrapolate``, the default): one pass per step.
 
 The first pass of a step linearises about the state vectors extrapolated from the last
-two steps and about Newmark's positions with the acceleration extrapolated likewise; where
-that held and the passes converge fast (simulation.single_pass), the pass ends the step,
-and elsewhere (the start, a kink of an input, a change of dt, a violent motion, and every
-17th step, which measures the convergence again) the step runs ``iterations`` passes. The
-checks: the predictor's formula in closed form; the tests on made-up sequences; and, over
-whole runs, the answer against the converged implicit step (eight or four passes about
-Newmark's predictor, which the extrapolation does not enter), the three backends against
-each other, and where the extra passes come in.
+two steps and about Newmark's positions with the acceleration extrapolated likewise; once
+that extrapolation has held (simulation.extrapolation_held) for HELD_STEPS steps in a row,
+the pass ends the step. Elsewhere (the start, a kink of an input, a change of dt, a motion
+driven hard or near the workspace's edge) the step runs ``iterations`` passes. The checks:
+the predictor's formula in closed form; the test on made-up sequences; and, over whole
+runs, the answer against the converged implicit step (eight or four passes about Newmark's
+predictor, which the extrapolation does not enter), the three backends against each other,
+and where the extra passes come in.
 
-Measured against the converged step, 0.2 s at dt = 1e-4 s, fraction of each output's
+Measured against the converged step, 0.3 s at dt = 1e-4 s, fraction of each output's
 peak-to-peak (the two passes of the Newmark predictor, the default before, in brackets):
 
-    3-UPU    positions 2.9e-12 (3.8e-12), rx, ry 1.1e-9 (1.2e-9), rz 8.6e-8 (8.8e-8; its
-             range is 3e-7 rad), strokes 3.8e-11 (5.5e-11), forces 2.4e-10 (2.9e-10),
-             1.11 passes per step (1.07 over 1 s)
-    hexapod  positions 7.9e-12 (7.1e-12), rx, ry 6.5e-11 (5.6e-11), rz 1.7e-8 (2.4e-9),
-             strokes 1.1e-10 (1.0e-10), forces 3.4e-10 (2.6e-10), 1.10 passes per step
+    3-UPU    positions 3.2e-12 (3.8e-12), rx, ry 8.9e-10 (1.2e-9), rz 6.4e-8 (8.8e-8; its
+             range is 3e-7 rad), strokes 4.9e-11 (5.5e-11), forces 2.6e-10 (2.9e-10),
+             1.15 passes per step (1.005 over 10 s)
+    hexapod  positions 7.6e-12 (7.1e-12), rx, ry 6.2e-11 (5.6e-11), rz 4.1e-9 (2.9e-9),
+             strokes 1.5e-10 (1.0e-10), forces 5.6e-10 (2.6e-10), 1.13 passes per step
 
-and the three backends differ from each other by up to 4e-11 (positions), 1.3e-9 (rx, ry),
-1.1e-7 (rz), 6e-11 (strokes) and 6e-10 (forces) over 0.02 s. The tolerances are ten times
-the largest of these, and for the backends ten times more again (positions over 0.02 s
-span less).
+and the three backends differ from each other by up to 6e-12 (positions), 1.2e-9 (rx, ry),
+5e-8 (rz), 6e-11 (strokes) and 3e-10 (forces) over 0.05 s. The tolerances are ten times
+the largest of these, and for the backends ten times more again.
 """
 
 from __future__ import annotations
@@ -34,7 +33,7 @@ from backend_cases import relative_differences
 from isolator_tmm.batch import case_setup
 from isolator_tmm.description import preset_model
 from isolator_tmm.excitation import paper_base_motion
-from isolator_tmm.kernel_data import CONTRACTION_LIMIT, EXTRAPOLATION_RATIO, PROBE_STEPS
+from isolator_tmm.kernel_data import EXTRAPOLATION_RATIO, HELD_STEPS
 from isolator_tmm.model import IsolatorModel
 from isolator_tmm.newmark import (
     NewmarkCoefficients,
@@ -44,11 +43,9 @@ from isolator_tmm.newmark import (
 )
 from isolator_tmm.simulation import (
     Simulation,
-    contraction,
     default_backend,
     extrapolated_states,
-    pass_corrections,
-    single_pass,
+    extrapolation_held,
 )
 
 TOLERANCE = {"platform_x": 5e-11, "platform_y": 5e-11, "platform_z": 5e-11,
@@ -82,65 +79,35 @@ def _sequence(shape: tuple[int, ...] = (2, 3, 13)) -> tuple[np.ndarray, np.ndarr
     return z0, rng.normal(size=shape)
 
 
-def _per_quantity(a: np.ndarray) -> np.ndarray:
-    return np.nanmax(np.abs(a[..., :12]).reshape(-1, 4, 3), axis=(0, 2))
-
-
-def test_pass_corrections_per_quantity() -> None:
+def test_extrapolation_holds_on_a_line_and_not_at_a_kink() -> None:
     z0, step = _sequence()
     z_prev = z0 - step
     np.testing.assert_allclose(extrapolated_states(z0, z_prev), z0 + step, rtol=1e-15,
                                atol=1e-15)
-    z1 = z0 + 1.05 * step
-    masked = step.copy()
-    masked[np.isnan(z0)] = np.nan    # what lies past a short branch takes no part
-    err, change = pass_corrections(z1, z0, z_prev)
-    np.testing.assert_allclose(err, _per_quantity(0.05 * masked), rtol=1e-12)
-    np.testing.assert_allclose(change, _per_quantity(1.05 * masked), rtol=1e-12)
-    # about the last step's states the correction is the whole change
-    lagged, _ = pass_corrections(z1, z0, None)
-    np.testing.assert_allclose(lagged, change, rtol=1e-15)
-
-
-def test_contraction_is_the_second_change_over_the_first() -> None:
-    z1, step = _sequence()
-    err = _per_quantity(step)
-    z2 = z1.copy()
-    z2[0, 0, 6] += 1e-3 * err[2]           # one moment entry: m's ratio 1e-3
-    assert contraction(z2, z1, err) == pytest.approx(1e-3, rel=1e-9)
-    assert contraction(z1, z1, err) == 0.0
-    assert contraction(z2, z1, np.zeros(4)) == np.inf
-
-
-def test_single_pass_needs_all_three_tests() -> None:
-    z0, step = _sequence()
-    err, change = pass_corrections(z0 + 1.05 * step, z0, z0 - step)
-    good = 0.1 * CONTRACTION_LIMIT
-    assert single_pass(err, change, good, 0)
-    assert single_pass(err, change, good, PROBE_STEPS - 1)
-    assert not single_pass(err, change, good, PROBE_STEPS)            # measure again
-    assert not single_pass(err, change, 10.0 * CONTRACTION_LIMIT, 0)  # slow passes
-    assert not single_pass(err, change, np.inf, 0)                    # never measured
-    # one quantity's kink is enough: the loads q of one point reverse
+    assert extrapolation_held(z0 + step, z0, z_prev)
+    # a curvature of one per cent of the step, as a smooth motion gives at this dt, and
+    # of a few per cent
+    assert extrapolation_held(z0 + 1.01 * step, z0, z_prev)
+    assert not extrapolation_held(z0 + 1.05 * step, z0, z_prev)
+    # the step halves: the second difference is as large as the change
+    assert not extrapolation_held(z0 + 0.5 * step, z0, z_prev)
+    # one quantity's kink is enough: the loads q (entries 9-11) of one point reverse
     z1 = z0 + step
     z1[0, 1, 9:12] = z0[0, 1, 9:12] - step[0, 1, 9:12]
-    err, change = pass_corrections(z1, z0, z0 - step)
-    assert err[3] > EXTRAPOLATION_RATIO * change[3]
-    assert not single_pass(err, change, good, 0)
+    assert not extrapolation_held(z1, z0, z_prev)
     # at rest nothing changes, and nothing is off
-    err, change = pass_corrections(z0, z0, z0)
-    assert single_pass(err, change, good, 0)
+    assert extrapolation_held(z0, z0, z0)
 
 
-def test_the_ratio_is_the_kernels() -> None:
-    """ckernel.c defines the tests' constants again; they must agree."""
+def test_the_constants_are_the_kernels() -> None:
+    """ckernel.c defines the test's constants again; they must agree."""
     from pathlib import Path
 
     import isolator_tmm
 
     source = (Path(isolator_tmm.__file__).parent / "ckernel.c").read_text()
     for name, value in (("EXTRAPOLATION_RATIO", EXTRAPOLATION_RATIO),
-                        ("CONTRACTION_LIMIT", CONTRACTION_LIMIT), ("PROBE_STEPS", PROBE_STEPS)):
+                        ("HELD_STEPS", HELD_STEPS)):
         assert f"#define {name} {value}\n" in source, name
 
 
@@ -153,16 +120,17 @@ def _run(model: IsolatorModel, backend: str | None = None, actuator=None  # type
 
 @pytest.mark.parametrize("preset", ["3upu", "hexapod"])
 def test_the_answer_is_the_converged_step(preset: str) -> None:
-    model = preset_model(preset).with_solver(t_end=0.2, output_interval=1e-4)
+    model = preset_model(preset).with_solver(t_end=0.3, output_interval=1e-4)
     sim, res = _run(model)
     _, converged = _run(model.with_solver(extrapolate=False, iterations=4))
-    assert sim.passes < 1.2 * sim.step_count     # one pass nearly everywhere
+    # two passes until the test has held HELD_STEPS steps in a row, then one
+    assert sim.passes < 1.2 * sim.step_count
     for name, rel in relative_differences(res, converged).items():   # type: ignore[arg-type]
         assert rel < _tolerance(name), (name, rel)
 
 
 def test_the_backends_run_the_same_passes() -> None:
-    model = IsolatorModel().with_solver(t_end=0.02, output_interval=1e-4)
+    model = IsolatorModel().with_solver(t_end=0.05, output_interval=1e-4)
     backends = ["numpy"] + [b for b in ("numba", "c") if b in (default_backend(), "numba")]
     runs = {}
     for backend in backends:
@@ -180,17 +148,18 @@ def test_the_backends_run_the_same_passes() -> None:
 
 
 def test_a_jump_of_an_input_brings_the_passes_back() -> None:
-    """An actuator force that jumps at 10 ms: the steps after it fail the test and run
-    ``iterations`` passes, and the answer stays the converged step's."""
-    model = IsolatorModel().with_solver(t_end=0.02, output_interval=1e-4)
+    """An actuator force that jumps at 60 ms, after the start's two-pass steps: the test
+    fails, the next HELD_STEPS steps and more run ``iterations`` passes, and the answer
+    stays the converged step's."""
+    model = IsolatorModel().with_solver(t_end=0.1, output_interval=1e-4)
 
     def jump(t: float) -> np.ndarray:
-        return np.full(3, 5.0 if t > 0.01 else 0.0)
+        return np.full(3, 5.0 if t > 0.06 else 0.0)
 
     smooth, _ = _run(model)
     sim, res = _run(model, actuator=jump)
     _, converged = _run(model.with_solver(extrapolate=False, iterations=4), actuator=jump)
-    assert sim.passes > smooth.passes
+    assert sim.passes >= smooth.passes + HELD_STEPS
     for name, rel in relative_differences(res, converged).items():   # type: ignore[arg-type]
         assert rel < _tolerance(name), (name, rel)
 
@@ -199,38 +168,66 @@ def test_a_new_dt_starts_from_the_newmark_predictor() -> None:
     """The extrapolation assumes steps of one dt: a step of another runs ``iterations``
     passes."""
     sim = Simulation(IsolatorModel(), paper_base_motion())
-    for _ in range(300):
-        sim.step()
+    sim.run(t_end=0.1)
     before = sim.passes
+    sim.step()
+    assert sim.passes == before + 1                  # settled: one pass
     sim.step(dt=2e-4)
-    assert sim.passes == before + sim.iterations
+    assert sim.passes == before + 1 + sim.iterations
 
 
-def test_a_violent_motion_is_no_further_off_than_with_two_passes() -> None:
-    """A case of the batch benchmark near the edge of the workspace (soft, lightly damped
-    motor near resonance; the platform sinks by half its height), where the passes converge
-    slowly (contraction up to 1) and single passes about the extrapolation went unstable
-    before the contraction test: the run ends, and it is as close to the converged step
-    (eight passes) as the two passes of the Newmark predictor are (measured: positions
-    1.5e-4 against 3.3e-4, rotations 6.7e-3 against 7.4e-3, forces 9.4e-5 against 2.6e-4)."""
-    case = {"motor.k_axial": 14814.2, "motor.c_axial": 4.3095,
-            "lower_hinge.k_rotation[0]": 7.9743, "excitation.amplitude": 0.0079554,
-            "excitation.frequency": 19.1049}
-    runs = {}
+def _case_runs(case: dict[str, float]) -> tuple[dict[str, object], float]:
+    """A batch case on the converged step (eight passes), the Newmark predictor's two
+    passes and the default; and the default's passes per step."""
+    runs: dict[str, object] = {}
+    per_step = 0.0
     for label, solver in (("converged", {"extrapolate": False, "iterations": 8}),
                           ("newmark", {"extrapolate": False}), ("extrapolated", {})):
         model, base = case_setup(case, IsolatorModel().with_solver(output_interval=1e-4,
                                                                    **solver))
         sim = Simulation(model, base)
         runs[label] = sim.run()
-        if label == "extrapolated":
-            assert sim.passes > 1.2 * sim.step_count
-    groups = {"positions": ("platform_x", "platform_y", "platform_z"),
-              "rotations": ("platform_rx", "platform_ry", "platform_rz"),
-              "strokes": tuple(f"branch{i}_stroke" for i in (1, 2, 3)),
-              "forces": tuple(f"branch{i}_force" for i in (1, 2, 3))}
+        per_step = sim.passes / sim.step_count
+    return runs, per_step
+
+
+GROUPS = {"positions": ("platform_x", "platform_y", "platform_z"),
+          "rotations": ("platform_rx", "platform_ry", "platform_rz"),
+          "strokes": tuple(f"branch{i}_stroke" for i in (1, 2, 3)),
+          "forces": tuple(f"branch{i}_force" for i in (1, 2, 3))}
+
+
+def test_a_hard_driven_case_keeps_two_passes() -> None:
+    """A case of the batch benchmark driven near its resonance (base force 780 N
+    peak-to-peak), where the test fails every few steps: its steps keep two passes, and
+    the answer is as close to the converged step as the Newmark predictor's (measured
+    2.2e-9 of a range against 1.7e-8, rz aside; switching between one pass and two step
+    by step, without the steps in a row, had left 1.2e-4)."""
+    case = {"motor.k_axial": 18460.511, "motor.c_axial": 75.065165,
+            "lower_hinge.k_rotation[0]": 6.2023734, "excitation.amplitude": 0.013325268,
+            "excitation.frequency": 19.170762}
+    runs, per_step = _case_runs(case)
+    assert per_step > 1.9
+    for label in ("newmark", "extrapolated"):
+        off = relative_differences(runs[label], runs["converged"])  # type: ignore[arg-type]
+        worst = max(v for n, v in off.items() if n != "platform_rz")
+        assert worst < 5e-8, (label, worst)
+
+
+def test_a_violent_motion_is_no_further_off_than_with_two_passes() -> None:
+    """A case of the batch benchmark near the edge of the workspace (soft, lightly damped
+    motor near resonance; the platform sinks by half its height), where the passes converge
+    slowly and single passes about the extrapolation went unstable when the test's ratio
+    was 0.1: the run ends, and it is about as close to the converged step as the two
+    passes of the Newmark predictor (measured: positions 1.2e-4 against 3.3e-4, rotations
+    7.1e-3 against 7.5e-3, forces 1.2e-4 against 2.6e-4)."""
+    case = {"motor.k_axial": 14814.2, "motor.c_axial": 4.3095,
+            "lower_hinge.k_rotation[0]": 7.9743, "excitation.amplitude": 0.0079554,
+            "excitation.frequency": 19.1049}
+    runs, per_step = _case_runs(case)
+    assert per_step > 1.5
     off = {label: relative_differences(runs[label], runs["converged"])  # type: ignore[arg-type]
            for label in ("newmark", "extrapolated")}
-    for group, names in groups.items():
+    for group, names in GROUPS.items():
         worst = {label: max(d[n] for n in names) for label, d in off.items()}
         assert worst["extrapolated"] < 1.5 * worst["newmark"], (group, worst)
