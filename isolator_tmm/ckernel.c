@@ -29,10 +29,12 @@
  * split into calls */
 #define RESCALE_STEPS 256
 /* the extrapolated predictor's test (extrapolation_held): the largest second difference of
- * each quantity of the state vectors against its largest change in the step; and the
- * steps in a row it must have held before a step ends after one pass (kernel_data.py) */
+ * each quantity of the state vectors against its largest change in the step; the steps in
+ * a row it must have held before a step ends after one pass, and how often that doubles
+ * at most (kernel_data.py) */
 #define EXTRAPOLATION_RATIO 0.02
 #define HELD_STEPS 256
+#define MAX_DOUBLINGS 20
 
 /* reduced alignment: numpy guarantees 8 bytes, not 64 */
 typedef double v8 __attribute__((vector_size(64), aligned(8)));
@@ -753,13 +755,15 @@ int tmm_run_steps(tmm_t *w, double *bodies, double *hinges, double *platform, do
         if (rescale) *w->scaled_steps = 0;
         *w->scaled_steps += 1;
         pass(w, extrapolated, 1, a0, a1, pose, force, rescale);
-        /* one pass once the extrapolation has held for HELD_STEPS steps in a row: a run
-         * that switched between one pass and two at every other step would carry the
-         * single pass's error into the accelerations (a0 times it) as jumps, which the
-         * trapezoidal rule keeps ringing */
+        /* one pass once the extrapolation has held for HELD_STEPS steps in a row, twice as
+         * many after each time it failed on one pass: every switch between one pass and
+         * two carries the single pass's error into the accelerations (a0 times it) as a
+         * jump, which the trapezoidal rule keeps ringing */
         int held = extrapolated && extrapolation_held(w);
+        double needed = ldexp((double)HELD_STEPS, (int)w->history[4]);
+        if (!held && w->history[3] > needed) w->history[4] = mind(w->history[4] + 1.0, MAX_DOUBLINGS);
         w->history[3] = held ? w->history[3] + 1.0 : 0.0;
-        int64_t passes = held && w->history[3] > HELD_STEPS ? 1 : iterations;
+        int64_t passes = held && w->history[3] > needed ? 1 : iterations;
         for (int64_t it = 1; it < passes; it++) pass(w, 1, 1, a0, a1, pose, force, 0);
         w->history[2] += (double)passes;
         /* a NaN or infinity anywhere makes the sum non-finite (inf - inf is NaN): one
@@ -813,6 +817,7 @@ int tmm_static(tmm_t *w, const double *pose, const double *forces, double tolera
     set_compliance(w, 0.0);
     *w->scaled_steps = 0;
     w->history[0] = 0.0;
+    w->history[4] = 0.0;
     for (int64_t it = 0; it < max_passes; it++) {
         memcpy(w->body_u + 6 * nb, w->body_u, sizeof(double) * 6 * nb);
         memcpy(w->hinge_u + 6 * nh, w->hinge_u, sizeof(double) * 6 * nh);

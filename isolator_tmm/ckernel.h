@@ -33,8 +33,8 @@ typedef struct {
     double *body_b, *body_h, *hinge_b, *hinge_h, *platform_b, *platform_h;
     double *outputs;    /* (2n + 9,) */
     double *body_a, *hinge_a, *platform_a;  /* (nb, 6) (nh, 6) (6,) accelerations a step back */
-    double *history;    /* (4,): steps of history held (0 or 1), their dt, passes run,
-                         * steps in a row the extrapolation held */
+    double *history;    /* (5,): steps of history held (0 or 1), their dt, passes run,
+                         * steps in a row the extrapolation held, its failures on one pass */
     int64_t *scaled_steps;  /* (1,) steps since the last equilibration */
 } tmm_t;
 

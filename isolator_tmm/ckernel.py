@@ -99,8 +99,8 @@ def workspace(data: AssemblyData) -> SimpleNamespace:
         hinge_h=z((nh, 6)), platform_b=z(6), platform_h=z(6), outputs=z(2 * n + 9),
         body_a=z((nb, 6)), hinge_a=z((nh, 6)), platform_a=z(6),
         # the extrapolated predictor's: steps of history held (0 or 1), their dt, passes
-        # run, steps in a row the extrapolation held
-        history=z(4), scaled_steps=np.zeros(1, dtype=np.int64))
+        # run, steps in a row the extrapolation held, its failures after a single pass
+        history=z(5), scaled_steps=np.zeros(1, dtype=np.int64))
 
 
 def array_address(a: np.ndarray, dtype: type, name: str,

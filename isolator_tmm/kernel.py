@@ -44,6 +44,7 @@ from .kernel_data import (  # noqa: F401  (re-exported: the kernel's public name
     EXTRAPOLATION_RATIO,
     HELD_STEPS,
     LEFT_WORKSPACE,
+    MAX_DOUBLINGS,
     NEWMARK,
     NON_FINITE,
     NOT_CONVERGED,
@@ -111,11 +112,11 @@ class Workspace(NamedTuple):
     ric_f: Array      # (6,) scratch load vector of the back sweep
     # the extrapolated predictor: accelerations a step back, and
     # history = (steps held, 0 or 1; their dt; linearisation passes run; steps in a row the
-    # extrapolation held)
+    # extrapolation held; its failures after a single pass)
     body_a: Array     # (B, 6)
     hinge_a: Array    # (H, 6)
     platform_a: Array  # (6,)
-    history: Array    # (4,)
+    history: Array    # (5,)
 
 
 def workspace(data: AssemblyData) -> Workspace:
@@ -133,7 +134,7 @@ def workspace(data: AssemblyData) -> Workspace:
         np.zeros((nh, 6)), np.zeros((nh, 6)), np.zeros(6), np.zeros(6),
         np.zeros(2 * n + 9), np.zeros((n, points, 6, 6)),
         np.zeros((n, points, 6), dtype=np.int64), np.zeros((n, points, 6)), np.zeros(6),
-        np.zeros((nb, 6)), np.zeros((nh, 6)), np.zeros(6), np.zeros(4))
+        np.zeros((nb, 6)), np.zeros((nh, 6)), np.zeros(6), np.zeros(5))
 
 
 # ------------------------------------------------------------- 3-vectors and 3 x 3
@@ -1070,11 +1071,14 @@ def _run_steps(mdl: KernelModel, ws: Workspace, body: Array, hinge: Array, platf
             _extrapolate_states(ws)
         pose, force = poses[step], forces[step]
         _pass(mdl, ws, 1 if extrapolated else 0, 1, a0, a1, pose, force, True)
-        # one pass once the extrapolation has held for HELD_STEPS steps in a row (see
-        # ckernel.c)
+        # one pass once the extrapolation has held for HELD_STEPS steps in a row, twice as
+        # many after each failure on one pass (see ckernel.c)
         held = extrapolated and _extrapolation_held(ws)
+        needed = HELD_STEPS * 2.0 ** ws.history[4]
+        if not held and ws.history[3] > needed:
+            ws.history[4] = min(ws.history[4] + 1.0, MAX_DOUBLINGS)
         ws.history[3] = ws.history[3] + 1.0 if held else 0.0
-        passes = 1 if held and ws.history[3] > HELD_STEPS else iterations
+        passes = 1 if held and ws.history[3] > needed else iterations
         for _ in range(passes - 1):
             _pass(mdl, ws, 1, 1, a0, a1, pose, force, False)
         ws.history[2] += passes
@@ -1143,6 +1147,7 @@ def _static(mdl: KernelModel, ws: Workspace, pose: Array, forces: Array, toleran
         ws.platform_u[0, 3 + i] = pose[3 + i]
     _set_compliance(mdl, ws, 0.0)
     ws.history[0] = 0.0
+    ws.history[4] = 0.0
     for _ in range(max_passes):
         ws.body_u[1] = ws.body_u[0]
         ws.hinge_u[1] = ws.hinge_u[0]

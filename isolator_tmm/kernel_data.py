@@ -22,10 +22,12 @@ OK, NON_FINITE, LEFT_WORKSPACE, NOT_CONVERGED = 0, 1, 2, 3
 PLAIN, RICCATI = 0, 1
 # KernelModel.predictor: the first pass's linearisation point (simulation.PREDICTORS)
 NEWMARK, EXTRAPOLATED = 0, 1
-# the extrapolated predictor's test (simulation.extrapolation_held) and the steps in a row it
-# must have held before a step ends after one pass; ckernel.c defines the same
+# the extrapolated predictor's test (simulation.extrapolation_held), the steps in a row it
+# must have held before a step ends after one pass, and how often that number doubles at
+# most (after each failure on one pass); ckernel.c defines the same
 EXTRAPOLATION_RATIO = 0.02
 HELD_STEPS = 256
+MAX_DOUBLINGS = 20
 
 
 class KernelModel(NamedTuple):
@@ -149,6 +151,7 @@ class KernelBase:
         new = np.asarray(last.states)[valid]
         if not np.array_equal(self.ws.states[0][valid], new):
             self.ws.history[0] = 0.0
+            self.ws.history[4] = 0.0
             self.ws.states[0][valid] = new
 
     @property

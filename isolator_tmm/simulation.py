@@ -32,7 +32,7 @@ from .excitation import (
     constant_forces,
     paper_base_motion,
 )
-from .kernel_data import EXTRAPOLATION_RATIO, HELD_STEPS
+from .kernel_data import EXTRAPOLATION_RATIO, HELD_STEPS, MAX_DOUBLINGS
 from .layout import Layout, build_layout, output_names
 from .model import IsolatorModel
 from .newmark import (
@@ -226,7 +226,8 @@ def extrapolation_held(z1: Array, z0: Array, z_prev: Array,
     ends after that one pass once the test has held for HELD_STEPS (256) steps in a row;
     one that switched between one pass and two at every other step would carry the single
     pass's error into the accelerations (a0 times it) as jumps, which the trapezoidal rule
-    keeps ringing (measured: 1e-4 of a range off in a case that two passes put at 2e-9).
+    keeps ringing (measured: 1e-4 of a range off in a case that two passes put at 2e-9); so
+    after each failure on one pass the steps in a row needed double (at most 20 times).
     """
     for g in range(4):
         cols = slice(3 * g, 3 * g + 3)
@@ -330,6 +331,7 @@ class Simulation:
         self._previous: tuple[Array, Array, Array, Array, float] | None = None
         self._passes = 0
         self._held = 0      # steps in a row the extrapolation held
+        self._failures = 0  # of the extrapolation after a single pass (doubling the steps)
         self.names = output_names(self.data.n_branches)
         _check_solvable(self.data, self.coefficients.a1, static=False)
         self.reset()
@@ -340,6 +342,7 @@ class Simulation:
         self.time = t0
         self.step_count = 0
         self._previous = None
+        self._failures = 0
         forces = self._forces(t0)
         if self._kernel is None:
             res = solve_static(self.data, self.base.pose(t0), forces,
@@ -478,8 +481,11 @@ class Simulation:
         res = pass_fn(self.data, est, hist, c.a0, c.a1, pose, forces)
         held = extrapolated and extrapolation_held(res.states, self.last.states,
                                                    prev[0])   # type: ignore[index]
+        needed = HELD_STEPS * 2.0 ** self._failures
+        if not held and self._held > needed:
+            self._failures = min(self._failures + 1, MAX_DOUBLINGS)
         self._held = self._held + 1 if held else 0
-        passes = 1 if held and self._held > HELD_STEPS else self.iterations
+        passes = 1 if held and self._held > needed else self.iterations
         for _ in range(passes - 1):
             res = pass_fn(self.data, _estimate_from(res), hist, c.a0, c.a1, pose, forces)
         self._passes += passes

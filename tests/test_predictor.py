@@ -33,7 +33,7 @@ from backend_cases import relative_differences
 from isolator_tmm.batch import case_setup
 from isolator_tmm.description import preset_model
 from isolator_tmm.excitation import paper_base_motion
-from isolator_tmm.kernel_data import EXTRAPOLATION_RATIO, HELD_STEPS
+from isolator_tmm.kernel_data import EXTRAPOLATION_RATIO, HELD_STEPS, MAX_DOUBLINGS
 from isolator_tmm.model import IsolatorModel
 from isolator_tmm.newmark import (
     NewmarkCoefficients,
@@ -107,7 +107,7 @@ def test_the_constants_are_the_kernels() -> None:
 
     source = (Path(isolator_tmm.__file__).parent / "ckernel.c").read_text()
     for name, value in (("EXTRAPOLATION_RATIO", EXTRAPOLATION_RATIO),
-                        ("HELD_STEPS", HELD_STEPS)):
+                        ("HELD_STEPS", HELD_STEPS), ("MAX_DOUBLINGS", MAX_DOUBLINGS)):
         assert f"#define {name} {value}\n" in source, name
 
 
@@ -129,13 +129,20 @@ def test_the_answer_is_the_converged_step(preset: str) -> None:
         assert rel < _tolerance(name), (name, rel)
 
 
+def _jump(t: float) -> np.ndarray:
+    """Actuator forces, N, that jump at 60 ms, after the start's two-pass steps."""
+    return np.full(3, 5.0 if t > 0.06 else 0.0)
+
+
 def test_the_backends_run_the_same_passes() -> None:
-    model = IsolatorModel().with_solver(t_end=0.05, output_interval=1e-4)
+    """The same passes on every backend, through the start, single passes, the failure
+    after the jump and its doubled steps in a row."""
+    model = IsolatorModel().with_solver(t_end=0.1, output_interval=1e-4)
     backends = ["numpy"] + [b for b in ("numba", "c") if b in (default_backend(), "numba")]
     runs = {}
     for backend in backends:
         try:
-            runs[backend] = _run(model, backend)
+            runs[backend] = _run(model, backend, actuator=_jump)
         except ValueError as exc:         # numba or the C extension missing here
             pytest.skip(str(exc))
     sim_ref, ref = runs["numpy"]
@@ -152,13 +159,9 @@ def test_a_jump_of_an_input_brings_the_passes_back() -> None:
     fails, the next HELD_STEPS steps and more run ``iterations`` passes, and the answer
     stays the converged step's."""
     model = IsolatorModel().with_solver(t_end=0.1, output_interval=1e-4)
-
-    def jump(t: float) -> np.ndarray:
-        return np.full(3, 5.0 if t > 0.06 else 0.0)
-
     smooth, _ = _run(model)
-    sim, res = _run(model, actuator=jump)
-    _, converged = _run(model.with_solver(extrapolate=False, iterations=4), actuator=jump)
+    sim, res = _run(model, actuator=_jump)
+    _, converged = _run(model.with_solver(extrapolate=False, iterations=4), actuator=_jump)
     assert sim.passes >= smooth.passes + HELD_STEPS
     for name, rel in relative_differences(res, converged).items():   # type: ignore[arg-type]
         assert rel < _tolerance(name), (name, rel)
