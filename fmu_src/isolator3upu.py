@@ -572,8 +572,8 @@ def _variables(model: Any) -> tuple[Variable, ...]:
                          "internal time step of the solver (> 0); a communication step that is "
                          "no multiple of it ends with one shorter step"),
         _model_parameter(model, "newmark_iterations", "solver", "iterations",
-                         "linearisation passes of an internal step where the extrapolated "
-                         "predictor did not hold (the start, a kink of an input); elsewhere 1",
+                         "linearisation passes of an internal step that does not end after "
+                         "one (the start, a kink of an input, a motion driven hard)",
                          kind="integer"),
         _model_parameter(model, "newmark_beta", "solver", "beta",
                          "Newmark beta (> 0; 0.25 with gamma 0.5 is the trapezoidal rule)"),

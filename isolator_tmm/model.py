@@ -114,11 +114,11 @@ class Solver:
     gamma: float = _f(0.5, "-", "Newmark gamma", low=0.5, high=1.0)
     iterations: int = _f(
         2, "-", "linearisation passes per step (1 = lagged single pass); with extrapolate, "
-        "those of a step where the extrapolation did not hold", low=1, high=50
+        "those of a step that does not end after one", low=1, high=50
     )
     extrapolate: bool = field(default=True, metadata={
-        "unit": "", "doc": "first pass about the states extrapolated from the last two steps, "
-        "and that pass alone where the extrapolation held"})
+        "unit": "", "doc": "first pass about the states and accelerations extrapolated from "
+        "the last two steps; one pass a step once that has held 256 steps in a row"})
     output_interval: float = _f(
         1e-3, "s", "simulated time between output samples", low_open=True
     )
