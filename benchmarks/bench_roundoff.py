@@ -1,6 +1,6 @@
 """How far round-off moves the answer: the solver's reproducibility floor.
 
-    python benchmarks/bench_roundoff.py [--model 3upu|hexapod] [--t-end 0.05]
+    python benchmarks/bench_roundoff.py [--model 3upu|hexapod] [--t-end 0.05] [--c-only]
 
 Runs the paper's base motion twice per solver variant, the second time with the base
 amplitude one unit in the last place larger (0.01 m -> 0.01 (1 + 2^-52) m), and prints
@@ -15,7 +15,8 @@ A second table compares, with 4 passes about Newmark's predictor (the converged 
 backend, the same window and measure), 1, 2 and 3 such passes and the default, the
 extrapolated predictor with its single pass where the extrapolation held: how many
 passes the answer needs, against the floor above; and the default against the default
-before it (two passes about Newmark's predictor).
+before it (two passes about Newmark's predictor). ``--c-only`` leaves out the numpy and
+numba rows, so that ``--t-end 10`` takes seconds.
 """
 
 from __future__ import annotations
@@ -60,6 +61,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", choices=PRESET_NAMES, default="3upu")
     parser.add_argument("--t-end", type=float, default=0.05)
+    parser.add_argument("--c-only", action="store_true",
+                        help="the C backend's rows only (seconds for --t-end 10)")
     args = parser.parse_args()
     model = preset_model(args.model).with_solver(t_end=args.t_end, output_interval=1e-4)
     bumped = 0.01 * (1.0 + 2.0**-52)
@@ -70,7 +73,7 @@ def main() -> None:
           + f" {'worst':>10s}  worst output        wall s")
     for backend in ("numpy", "numba", "c"):
         for transfer in ("plain", "riccati"):
-            if backend == "c" and transfer != "plain":
+            if (backend == "c" and transfer != "plain") or (args.c_only and backend != "c"):
                 continue
             start = time.perf_counter()
             names, a = _run(model, backend, transfer, 0.01)
