@@ -651,10 +651,10 @@ static inline void newmark_start(const double *st, double *hb, double *hh, doubl
     }
 }
 
-/* the extrapolated predictor of an element's 6 variables: Newmark's u of the step with the
- * acceleration at its end extrapolated linearly from the last two, 2 a - a_prev, in place
- * of a (newmark.extrapolated_predictor); a_prev then takes a */
-static inline void extrapolated_predictor(const double *st, double *a_prev, double *pred,
+/* the extrapolated predictor of an element's 6 variables, added to newmark_start's pred:
+ * Newmark's u of the step with the acceleration at its end extrapolated linearly from the
+ * last two, 2 a - a_prev, in place of a (newmark.extrapolated_predictor) */
+static inline void extrapolated_predictor(const double *st, const double *a_prev, double *pred,
                                           double dt, double beta) {
     for (int i = 0; i < 6; i++) pred[i] += beta * dt * dt * (st[12 + i] - a_prev[i]);
 }
@@ -668,8 +668,8 @@ static void extrapolate_states(tmm_t *w) {
     for (int64_t i = 0; i < ns; i++) z1[i] = 2.0 * z0[i] - zp[i];
 }
 
-/* simulation.extrapolation_held: whether the pass about the extrapolated states may end
- * the step. For each quantity of z (r, theta, m, q) over all points, the largest second
+/* simulation.extrapolation_held: whether the extrapolation the first pass linearised
+ * about held. For each quantity of z (r, theta, m, q) over all points, the largest second
  * difference z_1 - 2 z_0 + z_prev (the extrapolation's error) must be at most
  * EXTRAPOLATION_RATIO times the largest change z_1 - z_0 of the step. NaN entries (past a
  * short branch) take no part. */
