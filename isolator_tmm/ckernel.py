@@ -29,6 +29,7 @@ from .kernel_data import (  # noqa: F401  (the status codes: re-exported, as ker
     KernelModel,
     kernel_model,
     load_estimate,
+    predictor_buffers,
     result,
     state_buffers,
 )
@@ -88,6 +89,7 @@ def workspace(data: AssemblyData) -> SimpleNamespace:
     nh, nb = len(data.hinge_frames), len(data.body_mass)
     size = 6 * n
     states = state_buffers(data)
+    body_a, hinge_a, platform_a, history = predictor_buffers(data)
     z = np.zeros
     return SimpleNamespace(
         z=z((n, points, 12, LANES)), y=z((nh, 6, LANES)), rc=z((nb, 3, LANES)), comp=z((nh, 6)),
@@ -97,10 +99,8 @@ def workspace(data: AssemblyData) -> SimpleNamespace:
         states=states, body_u=z((2, nb, 6)), hinge_u=z((2, nh, 6)), platform_u=z((2, 6)),
         loads=z((2, n, 6)), body_b=z((nb, 6)), body_h=z((nb, 6)), hinge_b=z((nh, 6)),
         hinge_h=z((nh, 6)), platform_b=z(6), platform_h=z(6), outputs=z(2 * n + 9),
-        body_a=z((nb, 6)), hinge_a=z((nh, 6)), platform_a=z(6),
-        # the extrapolated predictor's: steps of history held (0 or 1), their dt, passes
-        # run, steps in a row the extrapolation held, its failures after a single pass
-        history=z(5), scaled_steps=np.zeros(1, dtype=np.int64))
+        body_a=body_a, hinge_a=hinge_a, platform_a=platform_a, history=history,
+        scaled_steps=np.zeros(1, dtype=np.int64))
 
 
 def array_address(a: np.ndarray, dtype: type, name: str,

@@ -55,6 +55,7 @@ from .kernel_data import (  # noqa: F401  (re-exported: the kernel's public name
     KernelModel,
     kernel_model,
     load_estimate,
+    predictor_buffers,
     result,
     state_buffers,
 )
@@ -110,9 +111,7 @@ class Workspace(NamedTuple):
     ric_piv: IntArray  # (n, points, 6)
     ric_mf: Array     # (n, points, 6) U_fx e_k + u_f, the affine part of f_(k+1)
     ric_f: Array      # (6,) scratch load vector of the back sweep
-    # the extrapolated predictor: accelerations a step back, and
-    # history = (steps held, 0 or 1; their dt; linearisation passes run; steps in a row the
-    # extrapolation held; its failures after a single pass)
+    # the extrapolated predictor's (kernel_data.predictor_buffers)
     body_a: Array     # (B, 6)
     hinge_a: Array    # (H, 6)
     platform_a: Array  # (6,)
@@ -134,7 +133,7 @@ def workspace(data: AssemblyData) -> Workspace:
         np.zeros((nh, 6)), np.zeros((nh, 6)), np.zeros(6), np.zeros(6),
         np.zeros(2 * n + 9), np.zeros((n, points, 6, 6)),
         np.zeros((n, points, 6), dtype=np.int64), np.zeros((n, points, 6)), np.zeros(6),
-        np.zeros((nb, 6)), np.zeros((nh, 6)), np.zeros(6), np.zeros(5))
+        *predictor_buffers(data))
 
 
 # ------------------------------------------------------------- 3-vectors and 3 x 3

@@ -121,6 +121,15 @@ def state_buffers(data: AssemblyData) -> Array:
     return states
 
 
+def predictor_buffers(data: AssemblyData) -> tuple[Array, Array, Array, Array]:
+    """The extrapolated predictor's work arrays, zero: the accelerations a step back of the
+    bodies (B, 6), the hinges (H, 6) and the platform (6,), and its history (5,): steps of
+    history held (0 or 1), their dt, passes run, steps in a row the extrapolation held, its
+    failures after a single pass."""
+    return (np.zeros((len(data.body_mass), 6)), np.zeros((len(data.hinge_frames), 6)),
+            np.zeros(6), np.zeros(5))
+
+
 def load_estimate(ws: Any, est: Estimate, hist: History) -> None:
     """Put an assembly.run_pass estimate and history into a kernel's work arrays: states in
     buffer 0, angles and deformations in buffer 1 (where a pass reads them)."""
